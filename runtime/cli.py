@@ -1,0 +1,34 @@
+"""`vista-edge`: run ViSTA-SLAM on recorded or live input, or evaluate a trajectory.
+
+Subcommands are dispatched on the first word so that `vista-edge --camera /dev/video0`
+(the main job) needs none. Parsing imports nothing heavy; each job imports its own
+modules when it runs.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+
+from vista_edge.entry import run_entry_point
+
+PROGRAM = "vista-edge"
+
+
+def _dispatch(argv: Sequence[str] | None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    if args and args[0] == "eval":
+        from runtime.cli_eval import main as eval_main
+
+        return eval_main(args[1:])
+    from runtime.cli_run import main as run_main
+
+    return run_main(args)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_entry_point(PROGRAM, _dispatch, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Live operation: per-frame tracking, pose streaming, the realtime loop."""

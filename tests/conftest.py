@@ -1,0 +1,31 @@
+"""Shared test fixtures: where the company's shared fixtures live, and small helpers."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _find_shared() -> Path:
+    candidates = [os.environ.get("VISTA_SHARED_DIR"), REPO.parent / "shared", Path("/work/shared")]
+    for candidate in candidates:
+        if candidate and (Path(candidate) / "fixtures" / "OFFICIAL_FACTS.md").is_file():
+            return Path(candidate)
+    raise RuntimeError("shared fixtures not found: set VISTA_SHARED_DIR to the folder holding fixtures/ and tools/")
+
+
+SHARED = _find_shared()
+FIXTURES = SHARED / "fixtures"
+TINY_A = FIXTURES / "sta_tiny_a"
+SCENES_TOOL = SHARED / "tools" / "scenes"
+EUROC_MICRO = SHARED / "data" / "euroc_v1_01_easy_micro"
+TINY_MODEL = REPO / "models" / "tiny"
+
+
+@pytest.fixture(scope="session")
+def shared_dir() -> Path:
+    return SHARED

@@ -1,0 +1,33 @@
+"""Preprocessing reproduces the official loader on fixture A, pixel for pixel."""
+
+import numpy as np
+import pytest
+from conftest import TINY_A
+from PIL import Image
+
+from vista_edge.errors import InputError
+from vista_edge.preprocess import crop_resize, grey, normalize
+
+
+def _rgb(path):
+    return np.asarray(Image.open(path).convert("RGB"))
+
+
+@pytest.mark.parametrize(("source", "view", "key"), [("source1", "image1", "i"), ("source2", "image2", "j")])
+def test_matches_official_fixture(source, view, key):
+    inputs = np.load(TINY_A / "inputs.npz")
+    cropped = crop_resize(_rgb(TINY_A / f"{source}_640x480.png"))
+    np.testing.assert_array_equal(cropped, _rgb(TINY_A / f"{view}.png"))
+    np.testing.assert_array_equal(normalize(cropped), inputs[f"img_{key}"])
+    np.testing.assert_array_equal(grey(cropped), inputs[f"gray_{key}"])
+
+
+def test_portrait_and_small_inputs():
+    portrait = np.zeros((500, 300, 3), np.uint8)
+    assert crop_resize(portrait).shape == (224, 224, 3)
+    with pytest.raises(InputError, match="too small"):
+        crop_resize(np.zeros((20, 30, 3), np.uint8))
+    with pytest.raises(InputError, match="uint8 RGB"):
+        crop_resize(np.zeros((100, 100), np.uint8))
+    with pytest.raises(InputError, match="crop_resize"):
+        normalize(np.zeros((100, 100, 3), np.uint8))
