@@ -21,6 +21,10 @@ def _dispatch(argv: Sequence[str] | None) -> int:
         from runtime.cli_eval import main as eval_main
 
         return eval_main(args[1:])
+    if args and args[0] == "vocab":
+        from runtime.cli_vocab import main as vocab_main
+
+        return vocab_main(args[1:])
     from runtime.cli_run import main as run_main
 
     return run_main(args)

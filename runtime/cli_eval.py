@@ -1,0 +1,115 @@
+"""`vista-edge eval EST GT`: absolute trajectory error of an estimate against ground truth.
+
+The numbers match evo's `evo_ape tum GT EST --align --correct_scale` (note the order: ours is
+estimate first). Parsing imports nothing heavy; matplotlib is imported only to draw the plot.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from vista_edge.errors import OutputError
+
+if TYPE_CHECKING:
+    from vista_edge.evaluation import AteResult
+
+PROGRAM = "vista-edge eval"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROGRAM,
+        description="ATE RMSE of a TUM trajectory against ground truth, after timestamp association and alignment.",
+    )
+    parser.add_argument("est", type=Path, help="estimated trajectory, TUM format 'timestamp tx ty tz qx qy qz qw'")
+    parser.add_argument("gt", type=Path, help="ground-truth trajectory, TUM format")
+    parser.add_argument(
+        "--align",
+        choices=("sim3", "se3", "none"),
+        default="sim3",
+        help="sim3 (default, monocular: also fits scale), se3 (metric estimates) or none",
+    )
+    parser.add_argument(
+        "--max-dt", type=float, default=0.01, help="max timestamp difference of a pair, seconds (default 0.01)"
+    )
+    output = parser.add_mutually_exclusive_group()
+    output.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    output.add_argument("--no-plot", action="store_true", help="print the table but draw no PNG")
+    parser.add_argument(
+        "--plot",
+        type=Path,
+        default=None,
+        help="PNG of the aligned trajectories (default: EST with .ate.png; with --json only when given)",
+    )
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    from vista_edge.evaluation import evaluate_ate
+    from vista_edge.formats import read_tum
+
+    result = evaluate_ate(read_tum(args.est), read_tum(args.gt), align=args.align, max_dt=args.max_dt)
+    plot_path = args.plot
+    if plot_path is None and not (args.json or args.no_plot):
+        plot_path = args.est.with_suffix(".ate.png")
+    if plot_path is not None:
+        draw_plot(result, plot_path, title=f"{args.est.name} vs {args.gt.name} ({args.align})")
+    if args.json:
+        print(json.dumps(result.summary()))
+        return 0
+    print(format_table(result.summary(), args.align))
+    if plot_path is not None:
+        print(f"plot: {plot_path}")
+    return 0
+
+
+def format_table(summary: dict[str, float | int], align: str) -> str:
+    """A two-column table of the statistics, metres when the ground truth is metric."""
+    lines = [f"ATE ({align} alignment)"]
+    for key, value in summary.items():
+        shown = str(value) if isinstance(value, int) else f"{value:.6f}"
+        lines.append(f"  {key:<11}{shown:>14}")
+    return "\n".join(lines)
+
+
+def draw_plot(result: AteResult, path: Path, *, title: str) -> None:
+    """Top view (x-y) of reference and aligned estimate, and the error over time."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise OutputError(
+            "drawing the plot needs matplotlib: pip install 'vista-edge[plot]', or pass --no-plot"
+        ) from None
+    figure, (top, over_time) = plt.subplots(1, 2, figsize=(11, 4.5))
+    top.plot(result.ref_xyz[:, 0], result.ref_xyz[:, 1], "k--", label="ground truth")
+    top.plot(result.est_aligned_xyz[:, 0], result.est_aligned_xyz[:, 1], "C0-", label="estimate (aligned)")
+    top.set_xlabel("x")
+    top.set_ylabel("y")
+    top.set_aspect("equal", adjustable="datalim")
+    top.legend()
+    top.set_title("top view")
+    figure.suptitle(title, fontsize=10)
+    over_time.plot(result.timestamps - result.timestamps[0], result.errors, "C3-")
+    over_time.set_xlabel("time since first pair [s]")
+    over_time.set_ylabel("translation error")
+    over_time.set_title(f"ATE RMSE {result.rmse:.4f} over {result.pairs} pairs")
+    figure.tight_layout()
+    try:
+        figure.savefig(path, dpi=100)
+    except OSError as err:
+        raise OutputError(f"cannot write plot {path} ({err.strerror}): choose a writable --plot path") from None
+    finally:
+        plt.close(figure)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    return run(args)

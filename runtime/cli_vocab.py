@@ -1,0 +1,56 @@
+"""`vista-edge vocab build IMAGES... -o vocab.txt`: train a DBoW2-format ORB vocabulary.
+
+ORBvoc.txt is large and not always at hand; a vocabulary trained on a few hundred images of the
+robot's own surroundings works for loop closure. Images are preprocessed like SLAM keyframes
+(224 crop, grey) so the descriptors match what the loop detector sees.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from vista_edge.errors import InputError
+
+PROGRAM = "vista-edge vocab"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=PROGRAM, description="Bag-of-words vocabularies for loop closure.")
+    commands = parser.add_subparsers(dest="command", required=True)
+    build = commands.add_parser("build", help="train a vocabulary from images (DBoW2/DBoW3 text format)")
+    build.add_argument("images", nargs="+", type=Path, help="training images (PNG/JPEG), e.g. frames of a recording")
+    build.add_argument("-o", "--output", type=Path, required=True, help="vocabulary text file to write")
+    build.add_argument("-k", "--branching", type=int, default=10, help="children per node (default 10, as ORBvoc)")
+    build.add_argument("-L", "--levels", type=int, default=4, help="tree depth (default 4; ORBvoc uses 6)")
+    build.add_argument("--seed", type=int, default=0, help="clustering seed (default 0)")
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    import cv2
+
+    from vista_edge.loops import save_vocabulary, train_vocabulary
+    from vista_edge.loops.orb import orb_descriptors
+    from vista_edge.preprocess import crop_resize, grey
+
+    extractor = cv2.ORB_create()
+    descriptor_sets = []
+    for path in args.images:
+        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise InputError(f"cannot read image {path}: pass PNG or JPEG files")
+        view = crop_resize(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+        descriptor_sets.append(orb_descriptors(grey(view), extractor))
+    vocabulary = train_vocabulary(descriptor_sets, branching=args.branching, depth=args.levels, seed=args.seed)
+    save_vocabulary(vocabulary, args.output)
+    features = sum(len(d) for d in descriptor_sets)
+    print(f"{args.output}: {vocabulary.n_words} words from {features} ORB features of {len(descriptor_sets)} images")
+    print(f"use it for loop closure with the setting vocab_path: {args.output}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run(build_parser().parse_args(sys.argv[1:] if argv is None else argv))
