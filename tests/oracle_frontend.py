@@ -1,0 +1,102 @@
+"""Test helper: the scenes tool's `OracleFrontend` behind the `vista_edge.frontend.Frontend` protocol.
+
+The oracle answers for frame indices, the protocol hands over images: `encode()` looks the
+preprocessed image up among the sequence's frames (hashing each frame's 224 crop once).
+`render_sequence()` renders a scenes-tool sequence once into `.cache/scenes/` (ignored by
+git) and reuses it in later sessions.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from conftest import REPO, SCENES_TOOL
+
+from vista_edge.frontend import EncodedView, PairResult
+from vista_edge.preprocess import crop_resize
+
+if str(SCENES_TOOL) not in sys.path:
+    sys.path.insert(0, str(SCENES_TOOL))
+
+from oracle import OracleFrontend  # the tool is a folder of scripts, not a package
+
+CACHE = REPO / ".cache" / "scenes"
+# The official images-only loader trims 10 px per side before the resize; so does vista_edge.
+EDGE_TRIM = 10
+PATCH = 16
+
+
+def render_sequence(name: str) -> Path:
+    """Path of the rendered sequence `name` (e.g. 'loop2'), rendering it first if needed (~2 min)."""
+    folder = CACHE / name
+    if not (folder / "gt.npz").is_file():
+        CACHE.mkdir(parents=True, exist_ok=True)
+        subprocess.run(
+            [sys.executable, str(SCENES_TOOL / "make_sequences.py"), "--only", name, "--out", str(CACHE)],
+            check=True,
+            cwd=SCENES_TOOL,
+            capture_output=True,
+        )
+    return folder
+
+
+def _digest(view_u8: np.ndarray) -> str:
+    return hashlib.blake2b(np.ascontiguousarray(view_u8).tobytes(), digest_size=16).hexdigest()
+
+
+def patch_tokens(view_u8: np.ndarray) -> np.ndarray:
+    """(1, 196, 768) float32: the 16x16 RGB patches of the 224 view, a pixel stand-in for encoder tokens."""
+    grid = view_u8.astype(np.float32).reshape(14, PATCH, 14, PATCH, 3).transpose(0, 2, 1, 3, 4)
+    return (grid.reshape(1, 196, PATCH * PATCH * 3) / 127.5 - 1.0).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class OracleView(EncodedView):
+    """An encoded view that remembers which frame of the sequence it is."""
+
+    frame_index: int = -1
+
+
+class OracleAdapter:
+    """`Frontend` over `OracleFrontend`: encode -> frame index, associate -> one oracle pass."""
+
+    def __init__(self, folder: Path, seed: int = 0) -> None:
+        self.oracle = OracleFrontend(str(folder), seed=seed, edge=EDGE_TRIM)
+        self.sequence = self.oracle.seq
+        self._index_of: dict[str, int] = {}
+        self._next_unhashed = 0
+        self.calls = 0
+
+    def frames(self):
+        """(rgb, timestamp) of every frame, in order."""
+        for index in range(len(self.sequence)):
+            yield self.sequence.rgb(index), float(self.sequence.timestamps[index])
+
+    def _frame_index(self, view_u8: np.ndarray) -> int:
+        key = _digest(view_u8)
+        while key not in self._index_of and self._next_unhashed < len(self.sequence):
+            index = self._next_unhashed
+            self._index_of.setdefault(_digest(crop_resize(self.sequence.rgb(index))), index)
+            self._next_unhashed += 1
+        if key not in self._index_of:
+            raise KeyError("encode() got an image that is no frame of the oracle's sequence")
+        return self._index_of[key]
+
+    def encode(self, image_rgb_u8: np.ndarray) -> OracleView:
+        index = self._frame_index(image_rgb_u8)
+        return OracleView(tokens=patch_tokens(image_rgb_u8), frame_index=index)
+
+    def associate(self, view_i: OracleView, view_j: OracleView, *, min_pose_conf: float | None = None) -> PairResult:
+        self.calls += 1
+        out = self.oracle(view_i.frame_index, view_j.frame_index)
+        pose_ij = out["T_ij"].astype(np.float32)
+        conf = float(out["pose_conf"])
+        result = {"pose_ij": pose_ij, "conf_ij": conf, "pose_ji": np.linalg.inv(pose_ij), "conf_ji": conf}
+        if min_pose_conf is None or conf >= min_pose_conf:
+            result.update(pts3d_i=out["pts3d_i"], conf_i=out["conf_i"], pts3d_j=out["pts3d_j"], conf_j=out["conf_j"])
+        return PairResult(**result)

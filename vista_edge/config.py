@@ -1,0 +1,168 @@
+"""SLAM configuration: the official ViSTA-SLAM YAML keys plus vista-edge's own (OFFICIAL_FACTS §9).
+
+A config is a frozen `SlamConfig`. It is built from a preset name (`default`, `7scenes`,
+`tumrgbd`, `live`, shipped in `vista_edge/configs/`) or a YAML file, then per-key
+overrides. Unknown keys and bad values raise `ConfigError` with one line naming the key
+and the fix, so a typo never silently falls back to a default.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from vista_edge.errors import ConfigError
+
+PRESETS = ("default", "7scenes", "tumrgbd", "live")
+KEYFRAME_MODES = ("flow", "stride", "flow_stride")
+# Official keys that only configure the desktop tooling (CUDA device, rerun viewer, checkpoint
+# path, output folder, torch seed): accepted so that official YAML files load, then ignored.
+IGNORED_OFFICIAL_KEYS = frozenset(
+    {
+        "device",
+        "rerun_vis",
+        "rerun_url",
+        "rerun_save",
+        "rerun_vis_view_max",
+        "output_dir",
+        "STA_pretrain_path",
+        "random_seed",
+    }
+)
+
+
+@dataclass(frozen=True)
+class SlamConfig:
+    """Every knob of the pipeline; defaults are the official `configs/default.yaml`.
+
+    Counts are in keyframes ("views"), thresholds in the network's units: `point_conf_thres`
+    on the point confidence (>= 1), `rel_pose_thres` on the pose confidence (0..1),
+    `flow_thres` in pixels of the 224 image.
+    """
+
+    verbose: bool = False
+    max_view_num: int = 400
+    neighbor_edge_num: int = 3
+    loop_edge_num: int = 3
+    loop_dist_min: int = 40
+    loop_nms: int = 40
+    loop_cand_thresh_neighbor: int = 5
+    point_conf_thres: float = 4.2
+    rel_pose_thres: float = 0.75
+    keyframe_detection: str = "flow_stride"
+    stride: int = 25
+    flow_thres: float = 5.0
+    pgo_every: int = 500
+    # vista-edge keys
+    vocab_path: str | None = None
+    pgo: bool = True
+    loop_closure: bool = True
+
+    def __post_init__(self) -> None:
+        for field in dataclasses.fields(self):
+            _check_value(field.name, getattr(self, field.name), field.type)
+            if field.type == "float":
+                object.__setattr__(self, field.name, float(getattr(self, field.name)))
+        if self.keyframe_detection not in KEYFRAME_MODES:
+            modes = ", ".join(KEYFRAME_MODES)
+            raise ConfigError(f"config key 'keyframe_detection' is {self.keyframe_detection!r}: use one of {modes}")
+        if not 0.0 <= self.rel_pose_thres <= 1.0:
+            raise ConfigError(f"config key 'rel_pose_thres' is {self.rel_pose_thres}: use a pose confidence in [0, 1]")
+        if self.point_conf_thres < 0.0 or self.flow_thres < 0.0:
+            raise ConfigError("config keys 'point_conf_thres' and 'flow_thres' must be >= 0")
+        for name in ("max_view_num", "neighbor_edge_num", "stride", "pgo_every"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"config key {name!r} is {getattr(self, name)}: use an integer >= 1")
+        for name in ("loop_edge_num", "loop_dist_min", "loop_nms", "loop_cand_thresh_neighbor"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"config key {name!r} is {getattr(self, name)}: use an integer >= 0")
+
+    def replace(self, **changes: Any) -> SlamConfig:
+        """A copy with `changes` applied (validated like a file)."""
+        return self.with_overrides(changes)
+
+    def with_overrides(self, overrides: Mapping[str, Any]) -> SlamConfig:
+        """A copy with official-key `overrides` applied; unknown keys raise ConfigError."""
+        values = dataclasses.asdict(self)
+        values.update(_known_keys(overrides, origin="override"))
+        return SlamConfig(**values)
+
+
+def load_config(source: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> SlamConfig:
+    """Preset name or YAML path (None = `default`), then `overrides` on top."""
+    if source is None:
+        source = "default"
+    if str(source) in PRESETS:
+        text = resources.files("vista_edge").joinpath("configs", f"{source}.yaml").read_text(encoding="utf-8")
+        origin = f"preset {source}"
+    else:
+        path = Path(source)
+        if not path.is_file():
+            raise ConfigError(f"config {str(source)!r} is neither a preset ({', '.join(PRESETS)}) nor a YAML file")
+        text = path.read_text(encoding="utf-8")
+        origin = str(path)
+    config = SlamConfig().with_overrides(parse_yaml(text, origin))
+    return config.with_overrides(overrides or {})
+
+
+def coerce_config(config: SlamConfig | Mapping[str, Any] | None) -> SlamConfig:
+    """Accept what the `Slam` API takes: a SlamConfig, a dict of overrides on the defaults, or None."""
+    if config is None:
+        return SlamConfig()
+    if isinstance(config, SlamConfig):
+        return config
+    if isinstance(config, Mapping):
+        return SlamConfig().with_overrides(config)
+    raise ConfigError(f"config must be a SlamConfig or a dict of config keys, got {type(config).__name__}")
+
+
+def parse_yaml(text: str, origin: str) -> dict[str, Any]:
+    """YAML text -> a flat mapping; anything but a mapping of keys is a ConfigError."""
+    import yaml
+
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{origin}: invalid YAML{where}: fix the syntax") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{origin}: a config must be a mapping of 'key: value' lines")
+    return data
+
+
+def _known_keys(values: Mapping[str, Any], origin: str) -> dict[str, Any]:
+    names = [field.name for field in dataclasses.fields(SlamConfig)]
+    known: dict[str, Any] = {}
+    for key, value in values.items():
+        if key in IGNORED_OFFICIAL_KEYS:
+            continue
+        if key not in names:
+            close = difflib.get_close_matches(str(key), names, n=1)
+            hint = f"did you mean {close[0]!r}?" if close else f"valid keys: {', '.join(names)}"
+            raise ConfigError(f"{origin}: unknown config key {key!r}: {hint}")
+        known[key] = value
+    return known
+
+
+def _check_value(name: str, value: Any, annotation: str) -> None:
+    """Type check one field: YAML gives bools, ints, floats and strings; reject the wrong kind."""
+    if annotation == "bool":
+        ok = isinstance(value, bool)
+    elif annotation == "int":
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif annotation == "float":
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+    elif annotation == "str":
+        ok = isinstance(value, str)
+    else:  # str | None
+        ok = value is None or isinstance(value, str)
+    if not ok:
+        raise ConfigError(f"config key {name!r} is {value!r}: expected {annotation.replace(' | None', ' or null')}")

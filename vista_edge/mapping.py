@@ -1,0 +1,206 @@
+"""Pose-graph construction as the official `connect_view_i_j` (OFFICIAL_FACTS §4, §5).
+
+A *view* is a keyframe; a *node* is one view as seen by one accepted two-view pass. Each
+accepted pass (i, j) adds a node for i then one for j, a pose edge between them with the
+pass's relative pose, and a scale edge from every later node of a view to that view's
+first node. Nodes start where the official code starts them, so `pgo: false` (no
+optimisation) reproduces the paper's chained-relative-poses ablation.
+
+Poses are 4x4 Sim(3) matrices `world_T_node = [[s R, t], [0, 1]]`. Only two depth maps are
+kept per view (its first node's, for scale edges, and its best node's, for the outputs),
+not one per node: a 400-keyframe run would otherwise hold > 1 GB.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vista_edge.frontend import PairResult
+
+SCALE_POSE_WEIGHT = 2.0  # official id_pose_conf: the 6 pose dims of a scale edge
+MIN_WEIGHT = 1e-6
+
+
+@dataclass(frozen=True)
+class NodeMaps:
+    """Depth (z of the pass's pointmap, network units), confidence, and the pass's shared K.
+
+    K is only estimated for nodes that become their view's best node at creation, the only
+    ones whose K is ever read (outputs); it is None for the others.
+    """
+
+    depth: np.ndarray
+    conf: np.ndarray
+    mean_conf: float
+    K: np.ndarray | None = None
+
+
+@dataclass
+class ViewRecord:
+    """What the graph keeps per view: its node ids, first and best node, their maps."""
+
+    nodes: list[int] = field(default_factory=list)
+    partners: list[int] = field(default_factory=list)
+    first: NodeMaps | None = None
+    best_node: int = -1
+    best: NodeMaps | None = None
+
+
+@dataclass(frozen=True)
+class PassOutcome:
+    """What one pass did: accepted (nodes added) or rejected, and whether it was a loop edge."""
+
+    i: int
+    j: int
+    accepted: bool
+    pose_conf: float
+    is_loop: bool
+
+
+def sim3_scale(s: float) -> np.ndarray:
+    """The Sim(3) matrix of a pure scale s (identity rotation and translation)."""
+    return np.diag([s, s, s, 1.0])
+
+
+def split_sim3(world_T_node: np.ndarray) -> tuple[np.ndarray, float]:
+    """Sim(3) matrix -> (SE(3) matrix with the scale dropped, scale)."""
+    linear = world_T_node[:3, :3]
+    scale = float(np.cbrt(np.linalg.det(linear)))
+    pose = np.eye(4)
+    pose[:3, :3] = linear / scale
+    pose[:3, 3] = world_T_node[:3, 3]
+    return pose, scale
+
+
+def depth_scale(
+    depth_n: np.ndarray, conf_n: np.ndarray, depth_f: np.ndarray, conf_f: np.ndarray
+) -> tuple[float, float]:
+    """Scale s with s·D_n ≈ D_f and its confidence (official estimate_scale_with_depth_and_confidence).
+
+    s = Σ w D_n D_f / Σ w D_n², w = max(c_n c_f, 1e-6); confidence = mean(sqrt(c_n c_f)).
+    Two float32 dot products over the flattened maps: this runs twice per pass.
+    """
+    product = conf_n * conf_f
+    weighted_n = (np.maximum(product, np.float32(MIN_WEIGHT)) * depth_n).ravel()
+    scale = float(np.dot(weighted_n, depth_f.ravel())) / float(np.dot(weighted_n, depth_n.ravel()))
+    return scale, float(np.sqrt(product).mean())
+
+
+class ViewGraph:
+    """Nodes, edges and initial poses of the pose graph, plus the backend that optimises them.
+
+    `backend` is a `vista_edge.posegraph.PoseGraph` (or None for `pgo: false`): the graph
+    mirrors every node and edge into it and reads the optimised poses back.
+    """
+
+    def __init__(self, backend: object | None = None) -> None:
+        self.backend = backend
+        self.views: list[ViewRecord] = []
+        self.node_views: list[int] = []
+        self.node_poses: list[np.ndarray] = []
+        self.edge_count = 0
+        self._backend_ids: list[int] = []
+        self._pending_edges: list[tuple[str, int, int, object, float]] = []
+
+    @property
+    def view_count(self) -> int:
+        return len(self.views)
+
+    def add_view(self) -> int:
+        """Register a new keyframe; it gets nodes only through accepted passes."""
+        self.views.append(ViewRecord())
+        return len(self.views) - 1
+
+    def add_pass(
+        self, i: int, j: int, pair: PairResult, intrinsics: Callable[[], np.ndarray], *, is_loop: bool = False
+    ) -> None:
+        """Add the nodes and edges of an accepted pass (i, j), i > j (official connect_view_i_j).
+
+        `intrinsics()` estimates the pass's shared K; it is called at most once, and only when
+        one of the two new nodes becomes its view's best node (it is the costliest step here).
+        """
+        shared_K = functools.cache(intrinsics)
+        view_i_is_new = not self.views[i].nodes
+        node_i = self._add_node(i, j, pair.pts3d_i[..., 2], pair.conf_i, shared_K)
+        node_j = self._add_node(j, i, pair.pts3d_j[..., 2], pair.conf_j, shared_K)
+        pose_ij = pair.pose_ij.astype(np.float64)
+        if view_i_is_new:
+            self.node_poses[node_i] = self.node_poses[node_j] @ pose_ij
+        self._pending_edges.append(("loop" if is_loop else "pose", node_i, node_j, pose_ij, float(pair.conf_ij)))
+        self._flush_to_backend()
+
+    def _flush_to_backend(self) -> None:
+        """Mirror the pass's nodes (with their final initial poses) and edges into the backend."""
+        if self.backend is not None:
+            for node in range(len(self._backend_ids), len(self.node_poses)):
+                self._backend_ids.append(self.backend.add_node(self.node_views[node], self.node_poses[node]))
+            for kind, a, b, measurement, conf in self._pending_edges:
+                a, b = self._backend_ids[a], self._backend_ids[b]
+                if kind == "scale":
+                    self.backend.add_scale_edge(a, b, measurement, conf)
+                else:
+                    self.backend.add_pose_edge(a, b, measurement, conf, loop=kind == "loop")
+        self.edge_count += len(self._pending_edges)
+        self._pending_edges.clear()
+
+    def _add_node(
+        self, view: int, partner: int, depth: np.ndarray, conf: np.ndarray, shared_K: Callable[[], np.ndarray]
+    ) -> int:
+        record = self.views[view]
+        # z of a pointmap is a strided view: one contiguous copy here instead of one per scale edge
+        maps = NodeMaps(
+            depth=np.ascontiguousarray(depth), conf=np.ascontiguousarray(conf), mean_conf=float(conf.mean())
+        )
+        node = len(self.node_views)
+        self.node_views.append(view)
+        self.node_poses.append(np.eye(4))
+        if record.first is None:
+            record.first = maps
+        else:
+            self._add_scale_edge(node, record.nodes[0], maps, record.first)
+        record.nodes.append(node)
+        record.partners.append(partner)
+        if maps.mean_conf > (record.best.mean_conf if record.best is not None else -np.inf):
+            # strictly greater: on ties the earlier node stays best, as the official view_to_best_node
+            record.best_node = node
+            record.best = dataclasses.replace(maps, K=np.asarray(shared_K(), dtype=np.float64))
+        return node
+
+    def _add_scale_edge(self, node: int, first_node: int, maps: NodeMaps, first: NodeMaps) -> None:
+        scale, scale_conf = depth_scale(maps.depth, maps.conf, first.depth, first.conf)
+        self.node_poses[node] = self.node_poses[first_node] @ sim3_scale(scale)
+        self._pending_edges.append(("scale", node, first_node, scale, scale_conf))
+
+    def window_nodes(self, first_view: int, extra_views: set[int]) -> list[int]:
+        """Node ids of views first_view.. plus every node of `extra_views` (loop-related)."""
+        views = set(range(max(0, first_view), self.view_count)) | extra_views
+        return sorted(node for view in views for node in self.views[view].nodes)
+
+    def pull_poses(self, nodes: list[int] | None = None) -> None:
+        """Copy optimised poses back from the backend (all nodes, or the given ones)."""
+        if self.backend is None:
+            return
+        # nodes of a pass interrupted before its flush have no backend id yet: they keep their pose
+        mirrored = len(self._backend_ids)
+        for node in range(mirrored) if nodes is None else nodes:
+            if node < mirrored:
+                self.node_poses[node] = np.asarray(self.backend.pose(self._backend_ids[node]), dtype=np.float64)
+
+    def backend_ids(self, nodes: list[int]) -> list[int]:
+        """Backend ids of our node ids (identical when the backend numbers from 0); unmirrored ones skipped."""
+        mirrored = len(self._backend_ids)
+        return [self._backend_ids[node] for node in nodes if node < mirrored]
+
+    def best_pose(self, view: int) -> np.ndarray:
+        """Sim(3) world_T_cam of the view's best node (identity for a view with no node yet)."""
+        node = self.views[view].best_node
+        return self.node_poses[node] if node >= 0 else np.eye(4)
+
+    def view_partners(self) -> dict[int, list[int]]:
+        """The official view_graph: view -> partner view of each of its nodes."""
+        return {view: list(record.partners) for view, record in enumerate(self.views)}

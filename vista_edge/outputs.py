@@ -1,0 +1,185 @@
+"""The output folder of a run: the official `save_data_all` layout plus TUM, summary and a plot.
+
+    trajectory.npy (N,4,4) float32 camera->world, scale dropped    scales.npy (N,1) float32
+    depths.npy (N,224,224) raw best-node depth    confs.npz confs (N,224,224), thres
+    intrinsics.npy (N,3,3)    view_graph.npz view_graph (dict), loop_min_dist, view_names
+    pointcloud.ply (conf > point_conf_thres, coloured)    trajectory_tum.txt    summary.json
+    trajectory.png (x-y, loop edges in red)
+
+Every file is written to a temporary name in the folder and renamed into place, so a
+reader (or a crash mid-write) never sees half a file.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import logging
+import os
+import tempfile
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from vista_edge.errors import OutputError
+from vista_edge.formats.tum import write_tum
+from vista_edge.pointcloud import world_points, write_ply
+from vista_edge.trajectory import Trajectory
+
+log = logging.getLogger("vista_edge.outputs")
+IMAGE_SIZE = 224
+FILE_MODE = 0o644  # mkstemp creates 0600; results are meant to be shared
+
+
+@dataclass(frozen=True)
+class RunResults:
+    """Everything a finished (or interrupted) run leaves, keyframe arrays of length N."""
+
+    timestamps: np.ndarray
+    world_T_cam: np.ndarray  # noqa: N815 (frame convention in the name)
+    scales: np.ndarray
+    depths: np.ndarray
+    confs: np.ndarray
+    intrinsics: np.ndarray
+    images_rgb: np.ndarray
+    view_graph: dict[int, list[int]]
+    view_names: list[str]
+    loop_edges: list[tuple[int, int]]
+    point_conf_thres: float
+    loop_dist_min: int
+    summary: Mapping[str, Any] = field(default_factory=dict)
+
+
+def collect_results(slam: Any, view_names: list[str], summary: Mapping[str, Any]) -> RunResults:
+    """Gather a `vista_edge.slam.Slam`'s keyframes into arrays (views without a node: zeros)."""
+    n = slam.keyframe_count
+    size = (IMAGE_SIZE, IMAGE_SIZE)
+    depths = np.zeros((n, *size), np.float32)
+    confs = np.zeros((n, *size), np.float32)
+    intrinsics = np.tile(np.eye(3, dtype=np.float32), (n, 1, 1))
+    images = np.zeros((n, *size, 3), np.uint8)
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    scales = np.ones((n, 1), np.float32)
+    timestamps = np.zeros(n)
+    for view in range(n):
+        keyframe = slam.keyframe(view)
+        timestamps[view] = keyframe.timestamp
+        images[view] = keyframe.image_rgb
+        poses[view] = keyframe.world_T_cam
+        scales[view, 0] = keyframe.scale
+        if keyframe.depth is not None:
+            depths[view], confs[view], intrinsics[view] = keyframe.depth, keyframe.conf, keyframe.K
+    names = [view_names[slam.keyframe(v).frame_index] for v in range(n)] if view_names else []
+    return RunResults(
+        timestamps=timestamps,
+        world_T_cam=poses,
+        scales=scales,
+        depths=depths,
+        confs=confs,
+        intrinsics=intrinsics,
+        images_rgb=images,
+        view_graph=slam.view_graph(),
+        view_names=names,
+        loop_edges=slam.loop_edges(),
+        point_conf_thres=slam.config.point_conf_thres,
+        loop_dist_min=slam.config.loop_dist_min,
+        summary=summary,
+    )
+
+
+def write_output_folder(results: RunResults, folder: str | Path) -> list[Path]:
+    """Write every output file into `folder` (created); returns the written paths."""
+    root = Path(folder)
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputError(f"cannot create output folder {root} ({err.strerror}): choose a writable -o DIR") from None
+    writers: dict[str, Callable[[IO[bytes]], None]] = {
+        "trajectory.npy": lambda f: np.save(f, results.world_T_cam.astype(np.float32)),
+        "scales.npy": lambda f: np.save(f, results.scales.astype(np.float32)),
+        "depths.npy": lambda f: np.save(f, results.depths.astype(np.float32)),
+        "confs.npz": lambda f: np.savez(f, confs=results.confs.astype(np.float32), thres=results.point_conf_thres),
+        "intrinsics.npy": lambda f: np.save(f, results.intrinsics.astype(np.float32)),
+        "view_graph.npz": lambda f: np.savez(
+            f,
+            view_graph=np.array(results.view_graph, dtype=object),
+            loop_min_dist=results.loop_dist_min,
+            view_names=np.array(results.view_names, dtype=str),
+        ),
+        "pointcloud.ply": lambda f: write_ply(f, *_points(results)),
+        "trajectory_tum.txt": lambda f: _write_tum_bytes(f, results),
+        "summary.json": lambda f: f.write((json.dumps(dict(results.summary), indent=2) + "\n").encode("utf-8")),
+    }
+    written = [_atomic_write(root / name, writer) for name, writer in writers.items()]
+    plot = _plot_png(results)
+    if plot is not None:
+        written.append(_atomic_write(root / "trajectory.png", lambda f: f.write(plot)))
+    return written
+
+
+def _points(results: RunResults) -> tuple[np.ndarray, np.ndarray]:
+    return world_points(
+        results.depths,
+        results.scales,
+        results.intrinsics.astype(np.float64),
+        results.world_T_cam,
+        results.confs,
+        results.images_rgb,
+        results.point_conf_thres,
+    )
+
+
+def _write_tum_bytes(handle: IO[bytes], results: RunResults) -> None:
+    text = io.StringIO()
+    if len(results.timestamps):
+        write_tum(Trajectory(results.timestamps, results.world_T_cam), text)
+    handle.write(text.getvalue().encode("utf-8"))
+
+
+def _atomic_write(path: Path, writer: Callable[[IO[bytes]], None]) -> Path:
+    """Write to a temporary file beside `path`, then rename it over `path`."""
+    try:
+        fd, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as handle:
+                writer(handle)
+            os.chmod(temporary, FILE_MODE)
+            os.replace(temporary, path)
+        except BaseException:
+            Path(temporary).unlink(missing_ok=True)
+            raise
+    except OSError as err:
+        raise OutputError(f"cannot write {path} ({err.strerror}): check free space and permissions") from None
+    return path
+
+
+def _plot_png(results: RunResults) -> bytes | None:
+    """PNG bytes of the x-y trajectory with loop edges, or None when matplotlib is not installed."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        from matplotlib.figure import Figure
+    except ImportError:
+        log.warning("matplotlib is not installed: no trajectory.png (pip install 'vista-edge[plot]')")
+        return None
+    xyz = results.world_T_cam[:, :3, 3]
+    figure = Figure(figsize=(6, 6), dpi=100)
+    axes = figure.add_subplot()
+    axes.plot(xyz[:, 0], xyz[:, 1], "-", color="tab:blue", linewidth=1.2, label="keyframes")
+    if len(xyz):
+        axes.plot(xyz[:1, 0], xyz[:1, 1], "o", color="tab:green", label="start")
+    for index, (i, j) in enumerate(results.loop_edges):
+        label = "loop edges" if index == 0 else None
+        axes.plot(xyz[[i, j], 0], xyz[[i, j], 1], "-", color="tab:red", linewidth=0.8, label=label)
+    axes.set_xlabel("x")
+    axes.set_ylabel("y")
+    axes.set_aspect("equal", adjustable="datalim")
+    axes.set_title(f"{len(xyz)} keyframes, {len(results.loop_edges)} loop edges")
+    axes.legend(loc="best")
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png")
+    return buffer.getvalue()

@@ -1,0 +1,78 @@
+"""When and where pose-graph optimisation runs: in the caller's thread, or in a worker thread.
+
+Synchronous runs optimise the backend and copy the poses back at once. Background runs
+(live mode) hand a snapshot to `vista_edge.posegraph.AsyncOptimizer`'s worker thread; the
+pipeline keeps adding keyframes meanwhile, and `merge_finished()` at the next step folds the
+result in (nodes added meanwhile move rigidly with the node they hang from).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from vista_edge.mapping import ViewGraph
+
+
+class PgoScheduler:
+    """Runs the backend's optimisation for a `ViewGraph`; tracks run count and duration."""
+
+    def __init__(self, graph: ViewGraph, *, background: bool = False) -> None:
+        self.graph = graph
+        self.runs = 0
+        self.last_seconds = 0.0
+        self.edges_at_last_full_run = 0
+        self._async: Any = None
+        self._started = 0.0
+        if background and graph.backend is not None:
+            from vista_edge.posegraph import AsyncOptimizer
+
+            self._async = AsyncOptimizer(graph.backend)
+
+    @property
+    def busy(self) -> bool:
+        return self._async is not None and self._async.busy
+
+    def run(self, free_nodes: list[int] | None) -> None:
+        """Optimise the free nodes (None = all); in background mode only start it (skipped if one runs)."""
+        backend = self.graph.backend
+        if backend is None:
+            return
+        edges = self.graph.edge_count
+        free = None if free_nodes is None else self.graph.backend_ids(free_nodes)
+        if self._async is not None:
+            if self._async.submit(free):
+                self._started = time.perf_counter()
+                if free_nodes is None:
+                    self.edges_at_last_full_run = edges
+            return
+        start = time.perf_counter()
+        backend.optimize(free=free)
+        self.graph.pull_poses()
+        self._finished(start, full=free_nodes is None, edges=edges)
+
+    def _finished(self, start: float, *, full: bool, edges: int) -> None:
+        self.last_seconds = time.perf_counter() - start
+        self.runs += 1
+        if full:
+            self.edges_at_last_full_run = edges
+
+    def merge_finished(self) -> bool:
+        """Fold in a finished background run; True when poses changed."""
+        if self._async is None or self._async.poll() is None:
+            return False
+        self.graph.pull_poses()
+        self._finished(self._started, full=False, edges=self.edges_at_last_full_run)
+        return True
+
+    def wait(self) -> None:
+        """Block until a background run has finished and merged."""
+        if self._async is not None and self._async.wait() is not None:
+            self.graph.pull_poses()
+            self._finished(self._started, full=False, edges=self.edges_at_last_full_run)
+
+    def close(self) -> None:
+        """Stop the worker thread (after merging a running optimisation)."""
+        if self._async is not None:
+            self.wait()
+            self._async.close()

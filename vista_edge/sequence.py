@@ -1,0 +1,76 @@
+"""Run a `Slam` over a whole recorded sequence, as the official run.py loop does.
+
+The driver owns what a single `Slam` cannot: `flow_stride` restarts the whole sequence in
+`stride` mode when flow keyframing yields more than `max_view_num` keyframes, and the time
+spent reading frames is charged to the `load` stage. `SequenceRun.slam` is always the
+current pipeline, so an interrupted run can still write what it computed.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Mapping
+from typing import Any
+
+import numpy as np
+
+from vista_edge.config import SlamConfig, coerce_config
+from vista_edge.frontend import Frontend
+from vista_edge.slam import Slam, StepResult
+
+FrameIterable = Iterable[tuple[np.ndarray, float]]
+
+
+class SequenceRun:
+    """One pass (or two, after a stride restart) of `Slam` over `open_frames()`.
+
+    `open_frames` is called once per pass and yields (rgb_u8, timestamp_s); `on_step`
+    receives every `StepResult` with the running `Slam` (progress bars).
+    """
+
+    def __init__(
+        self,
+        frontend: Frontend,
+        config: SlamConfig | Mapping[str, Any] | None,
+        open_frames: Callable[[], FrameIterable],
+        *,
+        total_frames: int | None = None,
+        on_step: Callable[[Slam, StepResult], None] | None = None,
+        retrieval: object | None = None,
+    ) -> None:
+        self.frontend = frontend
+        self.config = coerce_config(config)
+        self.open_frames = open_frames
+        self.total_frames = total_frames
+        self.on_step = on_step
+        self.retrieval = retrieval
+        self.restarted_in_stride = False
+        self.slam = self._new_slam(self.config)
+
+    def _new_slam(self, config: SlamConfig) -> Slam:
+        return Slam(self.frontend, config, total_frames=self.total_frames, retrieval=self.retrieval)
+
+    def run(self) -> Slam:
+        """Process every frame, then `finish()`; returns the final `Slam`."""
+        while not self._one_pass():
+            self.restarted_in_stride = True
+            self.slam = self._new_slam(self.config.replace(keyframe_detection="stride"))
+        self.slam.finish()
+        return self.slam
+
+    def _one_pass(self) -> bool:
+        """False when the pass must be redone in stride mode."""
+        frames = iter(self.open_frames())
+        while True:
+            start = time.perf_counter()
+            item = next(frames, None)
+            if item is None:
+                return True
+            self.slam.timer.add("load", time.perf_counter() - start)
+            result = self.slam.step(*item)
+            if self.on_step is not None:
+                self.on_step(self.slam, result)
+            if result.needs_stride_restart:
+                return False
+            if result.stopped:
+                return True
