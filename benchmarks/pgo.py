@@ -1,0 +1,165 @@
+"""Benchmark: vista-edge's sparse LM against GTSAM 4.3 on ViSTA-style Sim(3) pose graphs.
+
+    .venv/bin/python benchmarks/pgo.py                      # 100, 400, 1000, 3000 views
+    .venv/bin/python benchmarks/pgo.py --sizes 100 400 --gtsam-max 400
+
+Solve time is the optimiser alone (graph construction in Python is shown apart, as build s).
+Both solvers get the same graph (`vista_edge.posegraph.synthetic.make_graph`: room laps with
+revisits, 3 neighbour passes per view, loop passes, per-pass scale jitter, a few outlier loops),
+the same initial poses (chained as the official code) and the same gauge (node 0 fixed; a tight
+prior in GTSAM). Each case runs in a fresh process, so peak memory (RSS growth during the solve)
+is its own. Final estimates are scored with OUR cost Σ wᵀ r² and ATE (Sim(3)-aligned RMSE of the
+views' first nodes) — GTSAM's Between error is the same Log(E·N_a⁻¹·N_b) up to tangent order,
+so its weights are permuted to (phi, rho, sigma) and 1/σ² = 2w makes its ½‖e‖² equal our cost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import resource
+import time
+
+import numpy as np
+
+#: vista-edge at its defaults (converged to rel. cost decrease 1e-9), and at GTSAM's default tolerance.
+VISTA_RUNS = {"vista-edge": 1e-9, "vista-edge tol 1e-5": 1e-5}
+
+
+def _umeyama_ate(estimate: np.ndarray, truth: np.ndarray) -> float:
+    """RMSE of positions after the best similarity alignment (Umeyama 1991)."""
+    mu_e, mu_t = estimate.mean(0), truth.mean(0)
+    E, T = estimate - mu_e, truth - mu_t
+    U, D, Vt = np.linalg.svd(T.T @ E / len(E))
+    S = np.eye(3)
+    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
+        S[2, 2] = -1
+    R = U @ S @ Vt
+    s = np.trace(np.diag(D) @ S) / (E**2).sum(1).mean()
+    aligned = s * E @ R.T + mu_t
+    return float(np.sqrt(((aligned - truth) ** 2).sum(1).mean()))
+
+
+def _our_cost(graph_arrays, poses: np.ndarray) -> float:
+    from vista_edge.posegraph import factors
+
+    r = factors.residuals(poses, graph_arrays)
+    return float(factors.squared_norms(r, graph_arrays.weight).sum())
+
+
+def _solve_vista(synthetic, rel_cost_tol: float) -> tuple[np.ndarray, int, float, float]:
+    """(poses, iterations, build s, solve s)."""
+    start = time.perf_counter()
+    graph = synthetic.build()
+    built = time.perf_counter()
+    report = graph.optimize(rel_cost_tol=rel_cost_tol)
+    return graph.poses(), report.iterations, built - start, time.perf_counter() - built
+
+
+def _solve_gtsam(synthetic) -> tuple[np.ndarray, int, float, float]:
+    """(poses, iterations, build s, solve s)."""
+    import gtsam
+
+    from vista_edge.geometry import sim3
+
+    def to_gtsam(T: np.ndarray):
+        s = float(sim3.scale(T))
+        return gtsam.Similarity3(gtsam.Rot3(T[:3, :3] / s), T[:3, 3] / s, s)
+
+    start = time.perf_counter()
+    graph = gtsam.NonlinearFactorGraph()
+    initial = gtsam.Values()
+    for n, T in enumerate(synthetic.node_init):
+        initial.insert(n, to_gtsam(T))
+    graph.add(
+        gtsam.PriorFactorSimilarity3(0, to_gtsam(synthetic.node_init[0]), gtsam.noiseModel.Isotropic.Sigma(7, 1e-6))
+    )
+    for a, b, kind, T, c in zip(
+        synthetic.edge_a.tolist(),
+        synthetic.edge_b.tolist(),
+        synthetic.edge_kind.tolist(),
+        synthetic.edge_transform,
+        synthetic.edge_conf.tolist(),
+        strict=True,
+    ):
+        w = np.full(7, c) if kind != "scale" else np.r_[np.full(6, 2.0), c]
+        sigmas = 1.0 / np.sqrt(2.0 * np.r_[w[3:6], w[0:3], w[6]])  # GTSAM tangent order (phi, rho, sigma)
+        # Between error Log(measured⁻¹ · N_a⁻¹ · N_b) equals ours with measured = E⁻¹.
+        graph.add(
+            gtsam.BetweenFactorSimilarity3(a, b, to_gtsam(sim3.inverse(T)), gtsam.noiseModel.Diagonal.Sigmas(sigmas))
+        )
+    built = time.perf_counter()
+    params = gtsam.LevenbergMarquardtParams()  # GTSAM defaults (relative/absolute error tol 1e-5)
+    params.setMaxIterations(100)
+    optimizer = gtsam.LevenbergMarquardtOptimizer(graph, initial, params)
+    result = optimizer.optimize()
+    solved = time.perf_counter()
+    poses = []
+    for n in range(len(synthetic.node_init)):
+        G = result.atSimilarity3(n).matrix()
+        poses.append(G / G[3, 3])
+    return np.array(poses), optimizer.iterations(), built - start, solved - built
+
+
+def run_case(solver: str, num_views: int, seed: int) -> dict:
+    """Generate the graph, solve it, score it (runs in a child process)."""
+    from vista_edge.posegraph.synthetic import make_graph
+
+    synthetic = make_graph(num_views, seed=seed)
+    edges = synthetic.build().edges()
+    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    if solver == "gtsam":
+        poses, iterations, build_s, seconds = _solve_gtsam(synthetic)
+    else:
+        poses, iterations, build_s, seconds = _solve_vista(synthetic, VISTA_RUNS[solver])
+    peak_mb = max(0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss_before) / 1024.0
+    first = synthetic.view_first_node
+    return {
+        "solver": solver,
+        "views": num_views,
+        "nodes": len(synthetic.node_init),
+        "edges": len(edges),
+        "time_s": seconds,
+        "build_s": build_s,
+        "iterations": iterations,
+        "cost_init": _our_cost(edges, synthetic.node_init),
+        "cost": _our_cost(edges, poses),
+        "ate_m": _umeyama_ate(poses[first, :3, 3], synthetic.view_gt[:, :3, 3]),
+        "peak_mb": peak_mb,
+    }
+
+
+def _in_child(solver: str, num_views: int, seed: int) -> dict:
+    with mp.get_context("spawn").Pool(1) as pool:
+        return pool.apply(run_case, (solver, num_views, seed))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[100, 400, 1000, 3000])
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--gtsam-max", type=int, default=3000, help="skip GTSAM above this many views")
+    args = parser.parse_args()
+    columns = ["views", "nodes", "edges", "solver", "solve s", "speed-up", "iters", "final cost", "cost / GTSAM"]
+    print("| " + " | ".join([*columns, "ATE m", "peak MB", "build s"]) + " |")
+    print("|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for num_views in args.sizes:
+        rows = [_in_child(solver, num_views, args.seed) for solver in VISTA_RUNS]
+        ours = rows[0]
+        if num_views <= args.gtsam_max:
+            rows.insert(0, _in_child("gtsam", num_views, args.seed))
+        baseline = rows[0]
+        for row in rows:
+            speedup = baseline["time_s"] / row["time_s"]
+            cost_ratio = row["cost"] / baseline["cost"]
+            print(
+                f"| {row['views']} | {row['nodes']} | {row['edges']} | {row['solver']} | {row['time_s']:.3f} "
+                f"| {speedup:.1f}× | {row['iterations']} | {row['cost']:.10g} | {cost_ratio:.6f} | {row['ate_m']:.4f} "
+                f"| {row['peak_mb']:.0f} | {row['build_s']:.2f} |",
+                flush=True,
+            )
+        print(f"<!-- {num_views} views: initial cost {ours['cost_init']:.6g} -->", flush=True)
+
+
+if __name__ == "__main__":
+    main()

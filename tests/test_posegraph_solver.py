@@ -1,0 +1,191 @@
+"""The sparse LM against ground truth and against an independent dense reference LM."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vista_edge.geometry import sim3
+from vista_edge.posegraph import LMParams, PoseGraph, RobustKernel, StopReason, factors
+from vista_edge.posegraph.normal_equations import HAVE_CHOLMOD
+from vista_edge.posegraph.synthetic import NOISE_FREE, GraphNoise, make_graph
+
+SMALL = {"neighbors": 2, "loop_every": 2, "loop_edges": 1, "loop_min_gap": 4, "loop_radius_m": 1.5, "step_m": 2.0}
+
+
+def dense_reference_lm(poses: np.ndarray, free: list[int], edges: factors.EdgeSet, iters: int = 60) -> np.ndarray:
+    """Textbook dense LM with central-difference Jacobians of the left perturbation N ← Exp(δ)N."""
+    poses = poses.copy()
+    sqrt_w = np.sqrt(edges.weight)
+
+    def stacked_residual(p: np.ndarray) -> np.ndarray:
+        return (sqrt_w * sim3.log(edges.measurement @ np.linalg.inv(p[edges.a]) @ p[edges.b])).reshape(-1)
+
+    def perturbed(p: np.ndarray, delta: np.ndarray) -> np.ndarray:
+        out = p.copy()
+        out[free] = sim3.exp(delta.reshape(-1, 7)) @ p[free]
+        return out
+
+    lam, h = 1e-3, 1e-6
+    cost = float(stacked_residual(poses) @ stacked_residual(poses))
+    for _ in range(iters):
+        r = stacked_residual(poses)
+        J = np.stack(
+            [
+                (stacked_residual(perturbed(poses, h * e)) - stacked_residual(perturbed(poses, -h * e))) / (2 * h)
+                for e in np.eye(7 * len(free))
+            ],
+            axis=1,
+        )
+        A, b = J.T @ J, -J.T @ r
+        while lam < 1e12:
+            delta = np.linalg.solve(A + lam * np.diag(np.diag(A)), b)
+            candidate = perturbed(poses, delta)
+            new_cost = float(stacked_residual(candidate) @ stacked_residual(candidate))
+            if new_cost < cost:
+                poses, cost, lam = candidate, new_cost, max(lam / 10, 1e-12)
+                break
+            lam *= 10
+        else:
+            break
+    return poses
+
+
+def perturbed(world_T_nodes: np.ndarray, rng: np.random.Generator, sd: float) -> np.ndarray:
+    """The poses moved by random Sim(3) offsets, except node 0 (the gauge)."""
+    out = world_T_nodes @ sim3.exp(sd * rng.standard_normal((len(world_T_nodes), 7)))
+    out[0] = world_T_nodes[0]
+    return out
+
+
+@pytest.mark.parametrize("linear_solver", ["auto", "splu"])
+def test_noise_free_graph_recovers_ground_truth(linear_solver):
+    synthetic = make_graph(60, seed=3, noise=NOISE_FREE)
+    g = synthetic.build(perturbed(synthetic.node_gt, np.random.default_rng(0), sd=0.05))
+    assert np.abs(g.poses() - synthetic.node_gt).max() > 1e-2
+    report = g.optimize(linear_solver=linear_solver)
+    assert report.cost_after < 1e-20
+    assert np.abs(g.poses() - synthetic.node_gt).max() < 1e-9
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_noisy_graph_reaches_the_dense_reference_optimum(seed):
+    synthetic = make_graph(10, seed=seed, **SMALL)
+    assert (synthetic.edge_kind == "loop").any()
+    g = synthetic.build()
+    edges = g.edges()
+    free = list(range(1, g.num_nodes))
+    reference = dense_reference_lm(g.poses(), free, edges)
+    reference_cost = float(np.sum(factors.squared_norms(factors.residuals(reference, edges), edges.weight)))
+    report = g.optimize()
+    assert report.cost_after <= report.cost_before
+    assert abs(report.cost_after - reference_cost) <= 1e-8 * reference_cost
+    assert abs(g.cost() - report.cost_after) <= 1e-12 * reference_cost
+    np.testing.assert_allclose(g.poses(), reference, atol=1e-5)
+
+
+def test_partial_window_matches_the_dense_reference_with_the_same_fixed_nodes():
+    """Edges with one fixed endpoint keep their own weights (the official code misaligns them)."""
+    synthetic = make_graph(10, seed=4, **SMALL)
+    g = synthetic.build()
+    edges = g.edges()
+    free = g.window(first_view=5)
+    assert 0 < len(free) < g.num_nodes - 1
+    assert len(np.unique(edges.weight[:, 0])) > 2  # distinct confidences, so misalignment would show
+    active = np.isin(edges.a, free) | np.isin(edges.b, free)
+    reference = dense_reference_lm(g.poses(), free, edges.subset(active))
+    before = g.poses()
+    g.optimize(free=free)
+    fixed = np.setdiff1d(np.arange(g.num_nodes), free)
+    np.testing.assert_array_equal(g.poses()[fixed], before[fixed])
+    np.testing.assert_allclose(g.poses(), reference, atol=1e-5)
+
+
+def test_window_covering_everything_equals_full_optimisation():
+    synthetic = make_graph(40, seed=5)
+    full, windowed = synthetic.build(), synthetic.build()
+    full_report = full.optimize()
+    window_report = windowed.optimize(free=windowed.window(first_view=0))
+    assert window_report.cost_after == pytest.approx(full_report.cost_after, rel=1e-12)
+    np.testing.assert_allclose(windowed.poses(), full.poses(), atol=1e-10)
+
+
+def test_window_selects_recent_views_and_loop_views():
+    synthetic = make_graph(30, seed=6)
+    g = synthetic.build()
+    free = set(g.window(first_view=20, extra_views=[3]))
+    views = {g.view(n) for n in free}
+    assert views == set(range(20, 30)) | {3}
+    assert free == {n for n in range(g.num_nodes) if g.view(n) >= 20 or g.view(n) == 3}
+
+
+def test_never_returns_a_costlier_solution():
+    synthetic = make_graph(30, seed=7)
+    g = synthetic.build()
+    g.optimize()
+    at_optimum = g.poses()
+    for max_iters in (1, 3):
+        report = g.optimize(max_iters=max_iters)
+        assert report.cost_after <= report.cost_before
+    np.testing.assert_allclose(g.poses(), at_optimum, atol=1e-6)  # only the last digits still move
+    report = g.optimize(max_iters=0)
+    assert report.cost_after == report.cost_before and report.stop_reason is StopReason.MAX_ITERATIONS
+
+
+def test_every_component_without_a_fixed_node_gets_a_gauge():
+    g = PoseGraph()
+    make_graph(12, seed=8).add_to(g)
+    second = make_graph(12, seed=9).add_to(g, view_offset=100)
+    lonely = g.add_node(500, np.eye(4))
+    gauges = [0, second, lonely]
+    before = g.poses()
+    report = g.optimize()
+    assert report.num_free_nodes == g.num_nodes - 3
+    np.testing.assert_array_equal(g.poses()[gauges], before[gauges])
+    assert report.cost_after < 0.5 * report.cost_before
+    assert report.stop_reason in (StopReason.CONVERGED_COST, StopReason.CONVERGED_STEP, StopReason.CONVERGED_GRADIENT)
+    # An explicit free set touching no fixed node also gets a gauge (its lowest node).
+    report = g.optimize(free=range(second, lonely))
+    assert report.num_free_nodes == lonely - second - 1
+    # ...but not when it touches a fixed node.
+    assert g.optimize(free=range(second + 1, lonely)).num_free_nodes == lonely - second - 1
+
+
+def test_outlier_loop_with_a_robust_kernel_keeps_the_trajectory():
+    clean = make_graph(120, seed=10, noise=GraphNoise(outlier_fraction=0.0))
+    g = clean.build()
+    reference = clean.build()
+    reference.optimize()
+    # A confident loop between two far-apart views that claims they coincide.
+    far_a = int(clean.view_first_node[100])
+    far_b = int(clean.view_first_node[10])
+    g.add_pose_edge(far_a, far_b, np.eye(4), conf=1.5, loop=True)
+    plain_graph = clean.build()
+    plain_graph.add_pose_edge(far_a, far_b, np.eye(4), conf=1.5, loop=True)
+    plain_graph.optimize()
+    g.optimize(robust=RobustKernel("cauchy", k=0.05))
+    first = clean.view_first_node
+    error_robust = np.linalg.norm(g.poses()[first, :3, 3] - reference.poses()[first, :3, 3], axis=1).max()
+    error_plain = np.linalg.norm(plain_graph.poses()[first, :3, 3] - reference.poses()[first, :3, 3], axis=1).max()
+    assert error_plain > 0.1
+    assert error_robust < 0.05 * error_plain
+
+
+@pytest.mark.skipif(not HAVE_CHOLMOD, reason="scikit-sparse (optional extra) not installed")
+def test_cholmod_and_superlu_reach_the_same_optimum():
+    synthetic = make_graph(50, seed=11)
+    with_cholmod, with_splu = synthetic.build(), synthetic.build()
+    r1 = with_cholmod.optimize(linear_solver="cholmod")
+    r2 = with_splu.optimize(linear_solver="splu")
+    assert r1.cost_after == pytest.approx(r2.cost_after, rel=1e-10)
+    np.testing.assert_allclose(with_cholmod.poses(), with_splu.poses(), atol=1e-8)
+
+
+def test_realtime_preset_and_report_fields():
+    synthetic = make_graph(40, seed=12)
+    g = synthetic.build()
+    report = g.optimize(params=LMParams.realtime())
+    assert report.iterations <= 10
+    assert report.cost_after < report.cost_before
+    assert report.time_s > 0 and report.factorizations >= 1
+    assert report.num_edges == g.num_edges and report.num_free_nodes == g.num_nodes - 1

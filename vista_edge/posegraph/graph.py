@@ -1,0 +1,199 @@
+"""The ViSTA Sim(3) pose graph: nodes (one per view per accepted pass), pose edges and scale edges.
+
+Conventions (OFFICIAL_FACTS §4): a node is N = world_T_cam = [[sR, t], [0, 1]]; edge (a, b, E) has
+residual Log(E · N_a⁻¹ · N_b) and is satisfied exactly when N_a = N_b · E; cost = Σ wᵀ r².
+Thread-safe: every method takes the graph's lock, and `snapshot` / `apply` let the optimiser run
+in another thread (see `AsyncOptimizer`).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterable
+from dataclasses import replace
+
+import numpy as np
+
+from vista_edge.errors import ConfigError, GraphError
+from vista_edge.geometry import sim3
+from vista_edge.posegraph import factors, gauge, validation
+from vista_edge.posegraph.lm import LMParams, OptimizeReport
+from vista_edge.posegraph.snapshot import GraphSnapshot, OptimizationResult, optimize_snapshot
+
+#: Weight of the 6 pose components of a scale edge (official `id_pose_conf`).
+SCALE_EDGE_POSE_WEIGHT = 2.0
+
+
+class PoseGraph:
+    """Build with add_node / add_pose_edge / add_scale_edge, then optimize(); read back with pose(n)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.RLock()
+        self._poses: list[np.ndarray] = []
+        self._views: list[int] = []
+        self._edge_a: list[int] = []
+        self._edge_b: list[int] = []
+        self._measurements: list[np.ndarray] = []
+        self._weights: list[np.ndarray] = []
+        self._loop: list[bool] = []
+
+    # ---- building -------------------------------------------------------------------------------
+    def add_node(self, view: int, world_T_cam: np.ndarray) -> int:
+        """Add a node of `view` with initial pose world_T_cam (4x4 similarity); returns its id."""
+        pose = validation.similarity("pose", world_T_cam)
+        view = validation.view_id(view)
+        with self._lock:
+            self._poses.append(pose)
+            self._views.append(view)
+            return len(self._poses) - 1
+
+    def add_pose_edge(self, a: int, b: int, b_T_a: np.ndarray, conf: float, loop: bool = False) -> int:
+        """Pose edge of one pass: satisfied when pose(a) == pose(b) @ b_T_a (b_T_a: 4x4 SE(3)).
+
+        For the official pass (i, j) with relative pose T_ij (camera i in camera j) this is
+        add_pose_edge(node_i, node_j, T_ij, conf). Weight = conf on all 7 residual components.
+        `loop=True` marks a loop-closure edge (the only ones a robust kernel acts on).
+        """
+        with self._lock:
+            a = validation.node_id("a", a, len(self._poses))
+            b = validation.node_id("b", b, len(self._poses))
+            return self._add_edge(a, b, validation.rigid("b_T_a", b_T_a), validation.positive("conf", conf), None, loop)
+
+    def add_scale_edge(self, a: int, b: int, scale: float, conf: float) -> int:
+        """Scale edge: satisfied when pose(a) == pose(b) @ Sim3(I, 0, scale).
+
+        Official use: a later node n of a view to the view's first node f, add_scale_edge(n, f, s, c),
+        so N_n = N_f · Sim3(s). Weight = [2]*6 + [conf].
+        """
+        with self._lock:
+            a = validation.node_id("a", a, len(self._poses))
+            b = validation.node_id("b", b, len(self._poses))
+            s = validation.positive("scale", scale)
+            measurement = sim3.from_rotation_translation_scale(np.eye(3), np.zeros(3), s)
+            return self._add_edge(a, b, measurement, SCALE_EDGE_POSE_WEIGHT, validation.positive("conf", conf), False)
+
+    def _add_edge(
+        self, a: int, b: int, measurement: np.ndarray, pose_weight: float, scale_weight: float | None, loop: bool
+    ) -> int:
+        if a == b:
+            raise GraphError(f"edge from node {a} to itself: an edge needs two different nodes")
+        weight = np.full(7, pose_weight)
+        if scale_weight is not None:
+            weight[6] = scale_weight
+        self._edge_a.append(a)
+        self._edge_b.append(b)
+        self._measurements.append(measurement)
+        self._weights.append(weight)
+        self._loop.append(bool(loop))
+        return len(self._edge_a) - 1
+
+    # ---- reading --------------------------------------------------------------------------------
+    @property
+    def num_nodes(self) -> int:
+        return len(self._poses)
+
+    @property
+    def num_edges(self) -> int:
+        return len(self._edge_a)
+
+    def __len__(self) -> int:
+        return self.num_nodes
+
+    def pose(self, node: int) -> np.ndarray:
+        """world_T_cam of a node (4x4 similarity, a copy)."""
+        with self._lock:
+            return self._poses[validation.node_id("node", node, len(self._poses))].copy()
+
+    def poses(self) -> np.ndarray:
+        """All node poses (N, 4, 4)."""
+        with self._lock:
+            return np.array(self._poses).reshape(-1, 4, 4)
+
+    def view(self, node: int) -> int:
+        with self._lock:
+            return self._views[validation.node_id("node", node, len(self._poses))]
+
+    def nodes_of_view(self, view: int) -> list[int]:
+        with self._lock:
+            return [n for n, v in enumerate(self._views) if v == view]
+
+    def window(self, first_view: int, extra_views: Iterable[int] = ()) -> list[int]:
+        """Free set of the official windowed PGO: nodes of views ≥ first_view plus nodes of loop-related views.
+
+        The pipeline passes first_view = max(0, num_views - 2·pgo_every).
+        """
+        with self._lock:
+            return gauge.window(np.array(self._views, dtype=np.int64), first_view, extra_views).tolist()
+
+    def edges(self) -> factors.EdgeSet:
+        """All edges as arrays (copies)."""
+        with self._lock:
+            return factors.EdgeSet(
+                np.array(self._edge_a, dtype=np.int64),
+                np.array(self._edge_b, dtype=np.int64),
+                np.array(self._measurements).reshape(-1, 4, 4),
+                np.array(self._weights).reshape(-1, 7),
+                np.array(self._loop, dtype=bool),
+            )
+
+    def cost(self) -> float:
+        """Σ wᵀ r² over all edges at the current poses (no robust kernel)."""
+        edges = self.edges()
+        if len(edges) == 0:
+            return 0.0
+        return float(np.sum(factors.squared_norms(factors.residuals(self.poses(), edges), edges.weight)))
+
+    # ---- optimisation ---------------------------------------------------------------------------
+    def snapshot(self, free: Iterable[int] | None = None) -> GraphSnapshot:
+        """Frozen copy for optimisation; free = node ids to optimise (None = all), gauges fixed."""
+        with self._lock:
+            edges = self.edges()
+            mask = gauge.free_mask(self.num_nodes, free)
+            mask = gauge.fix_gauges(mask, edges.a, edges.b)
+            return GraphSnapshot(self.poses(), np.array(self._views, dtype=np.int64), edges, mask)
+
+    def apply(self, result: OptimizationResult) -> None:
+        """Merge an optimisation result back.
+
+        Optimised nodes take their new poses. Nodes added since the snapshot move rigidly with the
+        optimised node they hang from: each gets the world correction N_new·N_old⁻¹ of the first
+        already-corrected neighbour found by sweeping the edges in insertion order.
+        """
+        with self._lock:
+            n_old = result.num_nodes
+            correction = np.broadcast_to(np.eye(4), (self.num_nodes, 4, 4)).copy()
+            correction[result.free_ids] = result.world_T_free @ sim3.inverse(result.world_T_free_before)
+            for node, pose in zip(result.free_ids.tolist(), result.world_T_free, strict=True):
+                self._poses[node] = pose.copy()
+            if self.num_nodes > n_old:
+                self._carry_new_nodes(n_old, correction)
+
+    def _carry_new_nodes(self, n_old: int, correction: np.ndarray) -> None:
+        assigned = np.arange(self.num_nodes) < n_old
+        a, b = np.array(self._edge_a), np.array(self._edge_b)
+        changed = True
+        while changed:
+            changed = False
+            for src, dst in ((a, b), (b, a)):
+                hits = np.flatnonzero(assigned[src] & ~assigned[dst])
+                if len(hits):
+                    dst_ids, first = np.unique(dst[hits], return_index=True)
+                    correction[dst_ids] = correction[src[hits[first]]]
+                    assigned[dst_ids] = True
+                    changed = True
+        for node in range(n_old, self.num_nodes):
+            self._poses[node] = correction[node] @ self._poses[node]
+
+    def optimize(
+        self, free: Iterable[int] | None = None, params: LMParams | None = None, **overrides
+    ) -> OptimizeReport:
+        """Optimise in place (synchronous). `overrides` replace LMParams fields, e.g. max_iters=20."""
+        params = params or LMParams()
+        if overrides:
+            unknown = set(overrides) - set(LMParams.__dataclass_fields__)
+            if unknown:
+                raise ConfigError(f"unknown optimize option(s) {sorted(unknown)}: use fields of LMParams")
+            params = replace(params, **overrides)
+        result = optimize_snapshot(self.snapshot(free), params)
+        self.apply(result)
+        return result.report

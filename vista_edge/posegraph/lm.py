@@ -1,0 +1,215 @@
+"""Levenberg–Marquardt on the Sim(3) pose graph (GTSAM `LevenbergMarquardtOptimizer` structure).
+
+Cost F = Σₑ ρₑ(sₑ), sₑ = Σᵢ wᵢ rᵢ² (ρ = identity except on loop edges with a robust kernel).
+Each iteration linearises, solves (H + λ·D) δ = -g with D = clip(diag H) (Marquardt scaling),
+updates the free nodes N ← Exp(δ)·N, and accepts the step only if the WEIGHTED cost decreased
+(the official code judges steps on the unweighted loss). λ follows Nielsen's rule on the gain
+ratio actual/predicted decrease, but falls up to 10x per good step: the long-chain soft modes of
+a pose graph have eigenvalues far below diag(H), and slow damping decay makes LM linear there.
+Factorisations are reused for chord steps while they pay (see `levenberg_marquardt`).
+The result is never costlier than the input.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from vista_edge.errors import ConfigError
+from vista_edge.geometry import sim3
+from vista_edge.posegraph import factors
+from vista_edge.posegraph.normal_equations import HAVE_CHOLMOD, NormalEquations, SingularSystemError, resolve_solver
+from vista_edge.posegraph.robust import RobustKernel
+
+
+class StopReason(StrEnum):
+    CONVERGED_COST = "relative cost decrease below rel_cost_tol"
+    CONVERGED_STEP = "step below step_tol"
+    CONVERGED_GRADIENT = "gradient below grad_tol"
+    MAX_ITERATIONS = "max_iters reached"
+    NO_DECREASE = "no damping gave a lower cost"
+    NOTHING_TO_DO = "no free node or no edge"
+
+
+@dataclass(frozen=True)
+class LMParams:
+    """Levenberg–Marquardt settings; every default is what `PoseGraph.optimize` uses."""
+
+    max_iters: int = 50  # iteration cap (accepted or not)
+    rel_cost_tol: float = 1e-9  # stop when (F_old - F_new)/F_old falls below this
+    step_tol: float = 1e-12  # stop when max |δ| falls below this (rad / log-scale / world units)
+    grad_tol: float = 1e-14  # stop when max |g| / max(F, 1) falls below this
+    lambda_init: float = 1e-5  # initial damping, relative to diag(H)
+    lambda_down_max: float = 0.1  # strongest damping decrease after a good step (Nielsen uses 1/3)
+    lambda_min: float = 1e-15
+    lambda_max: float = 1e12  # give up (NO_DECREASE) beyond this
+    chord_max_step: float = 0.5  # chord steps only after a fresh step with max |δ| below this
+    chord_rate: float = 0.5  # reuse the last factorisation while each step's decrease is < this x the previous one
+    diag_min: float = 1e-6  # Marquardt diagonal clamp, as the official [1e-6, 1e32]
+    diag_max: float = 1e32
+    robust: RobustKernel = field(default_factory=RobustKernel)  # applied to loop edges only
+    linear_solver: str = "auto"  # "auto" (cholmod if installed), "cholmod" or "splu"
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.max_iters, int) and self.max_iters >= 0):
+            raise ConfigError(f"max_iters={self.max_iters!r} must be a non-negative integer")
+        for name in ("rel_cost_tol", "step_tol", "grad_tol", "lambda_init", "lambda_min", "lambda_max"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ConfigError(f"{name}={value!r} must be a finite non-negative number")
+        if self.linear_solver not in ("auto", "cholmod", "splu"):
+            raise ConfigError(f"linear_solver={self.linear_solver!r}: use 'auto', 'cholmod' or 'splu'")
+        if self.linear_solver == "cholmod" and not HAVE_CHOLMOD:
+            raise ConfigError("linear_solver='cholmod' needs scikit-sparse: pip install 'vista-edge[cholmod]'")
+
+    @classmethod
+    def realtime(cls) -> LMParams:
+        """Preset for windowed optimisation while tracking: looser tolerances, at most 10 iterations."""
+        return cls(max_iters=10, rel_cost_tol=1e-6, step_tol=1e-8)
+
+
+@dataclass(frozen=True)
+class OptimizeReport:
+    """What one optimisation did. Costs are the optimised objective (robust where a kernel is on)."""
+
+    cost_before: float
+    cost_after: float
+    iterations: int  # linearisations
+    rejected_steps: int
+    factorizations: int  # Cholesky factorisations (chord steps reuse the last one)
+    time_s: float
+    stop_reason: StopReason
+    num_free_nodes: int
+    num_edges: int
+
+
+def total_cost(world_T_nodes: np.ndarray, edges: factors.EdgeSet, kernel: RobustKernel) -> float:
+    """F = Σₑ ρₑ(sₑ) (ρ = identity on non-loop edges)."""
+    return _Iterate(world_T_nodes, edges, kernel).cost
+
+
+class _Iterate:
+    """Poses with what every later step needs from them: node inverses, residuals r, sₑ and F."""
+
+    def __init__(self, world_T_nodes: np.ndarray, edges: factors.EdgeSet, kernel: RobustKernel) -> None:
+        self.poses = world_T_nodes
+        self.inverses = sim3.inverse(world_T_nodes)
+        self.r = factors.residuals(world_T_nodes, edges, self.inverses)
+        self.s = factors.squared_norms(self.r, edges.weight)
+        self.cost = float(np.sum(np.where(edges.loop, kernel.rho(self.s), self.s)))
+
+
+class _Linearization:
+    """Gradient (always) and normal-matrix blocks (only when a factorisation needs them) at one iterate."""
+
+    def __init__(self, system: NormalEquations, at: _Iterate, edges: factors.EdgeSet, kernel: RobustKernel) -> None:
+        irls = np.where(edges.loop, kernel.weight(at.s), 1.0)
+        self._system, self._r = system, at.r
+        self._weight = irls[:, None] * edges.weight
+        self._b_inv = at.inverses[edges.b]
+        self.g = system.gradient(factors.gradients_b(at.r, self._weight * at.r, self._b_inv))
+        self._blocks: np.ndarray | None = None
+
+    def blocks(self) -> np.ndarray:
+        if self._blocks is None:
+            jacobian_b = factors.jacobians_b(self._r, self._b_inv)
+            weighted = self._weight[:, :, None] * jacobian_b
+            self._blocks = self._system.blocks(np.swapaxes(jacobian_b, 1, 2) @ weighted)
+        return self._blocks
+
+
+def levenberg_marquardt(
+    world_T_nodes: np.ndarray, free: np.ndarray, edges: factors.EdgeSet, params: LMParams
+) -> tuple[np.ndarray, OptimizeReport]:
+    """Optimise the nodes with `free` True (N,); edges must each touch a free node. Returns (poses, report).
+
+    A factorisation is reused for "chord" steps (gradient at the new iterate, matrix of an older
+    one) while each step still removes most of the previous decrease; a rejected chord step or a
+    slow one triggers a fresh factorisation. Fixed points are the same (g = 0), so the optimum is exact.
+    """
+    start = time.perf_counter()
+    poses = world_T_nodes.copy()
+    free_ids = np.flatnonzero(free)
+    free_index = np.full(len(poses), -1)
+    free_index[free_ids] = np.arange(len(free_ids))
+    kernel = params.robust
+    current = _Iterate(poses, edges, kernel)
+    cost = cost_before = current.cost
+    counts = {"iterations": 0, "rejected": 0, "factorizations": 0}
+
+    def report(reason: StopReason) -> OptimizeReport:
+        return OptimizeReport(
+            cost_before,
+            cost,
+            counts["iterations"],
+            counts["rejected"],
+            counts["factorizations"],
+            time.perf_counter() - start,
+            reason,
+            len(free_ids),
+            len(edges),
+        )
+
+    if len(free_ids) == 0 or len(edges) == 0:
+        return poses, report(StopReason.NOTHING_TO_DO)
+    system = NormalEquations(
+        free_index[edges.a], free_index[edges.b], len(free_ids), resolve_solver(params.linear_solver)
+    )
+    lam, nu = params.lambda_init, 2.0
+    need_factor, last_decrease, scaling = True, np.inf, None
+    while counts["iterations"] < params.max_iters:
+        counts["iterations"] += 1
+        lin = _Linearization(system, current, edges, kernel)
+        if np.max(np.abs(lin.g)) <= params.grad_tol * max(cost, 1.0):
+            return poses, report(StopReason.CONVERGED_GRADIENT)
+        while True:
+            fresh = need_factor
+            delta = None
+            if need_factor:
+                scaling = np.clip(system.diagonal(lin.blocks()), params.diag_min, params.diag_max)
+                try:
+                    system.factorize(lin.blocks(), lam * scaling)
+                    counts["factorizations"] += 1
+                    need_factor = False
+                except SingularSystemError:
+                    pass
+            if not need_factor:
+                try:
+                    delta = system.solve(-lin.g)
+                except SingularSystemError:
+                    need_factor = True
+            if delta is not None:
+                if np.max(np.abs(delta)) <= params.step_tol:
+                    return poses, report(StopReason.CONVERGED_STEP)
+                candidate = poses.copy()
+                candidate[free_ids] = sim3.exp(delta.reshape(-1, 7)) @ poses[free_ids]
+                trial = _Iterate(candidate, edges, kernel)
+                new_cost = trial.cost
+                if np.isfinite(new_cost) and new_cost < cost:
+                    decrease = cost - new_cost
+                    if fresh:
+                        # F(δ) ≈ F + 2gᵀδ + δᵀHδ with (H + λD)δ = -g: predicted decrease = -gᵀδ + λδᵀDδ.
+                        predicted = -float(delta @ lin.g) + lam * float(delta @ (scaling * delta))
+                        gain = decrease / max(predicted, 1e-300)
+                        lam = max(lam * max(params.lambda_down_max, 1.0 - (2.0 * gain - 1.0) ** 3), params.lambda_min)
+                        nu = 2.0
+                        # After a large step the old matrix no longer models the cost: refactor.
+                        need_factor = float(np.max(np.abs(delta))) > params.chord_max_step
+                    else:
+                        # Chord step with the factor of an earlier iterate: refactor once it stops paying.
+                        need_factor = decrease > params.chord_rate * last_decrease
+                    last_decrease = decrease
+                    poses, cost, current = candidate, new_cost, trial
+                    if decrease <= params.rel_cost_tol * new_cost:
+                        return poses, report(StopReason.CONVERGED_COST)
+                    break
+            if fresh:
+                counts["rejected"] += 1
+                lam, nu = lam * nu, nu * 2.0
+                if lam > params.lambda_max:
+                    return poses, report(StopReason.NO_DECREASE)
+            need_factor = True
+    return poses, report(StopReason.MAX_ITERATIONS)

@@ -1,0 +1,192 @@
+"""Synthetic ViSTA-style pose graphs with exact ground truth, for tests and `benchmarks/pgo.py`.
+
+Built the way the official pipeline builds its graph (OFFICIAL_FACTS §4): a room-scale loop
+trajectory walked several times (revisits), passes (i, j) with the `neighbors` previous views and
+loop passes to spatially close, temporally distant views. Each pass carries its own unknown scale
+λ_p (its translation and pointmaps are in that scale), so both of its nodes have scale 1/λ_p, and
+scale edges from a view's later nodes to its first node reconcile them. Initial poses are chained
+exactly as the official code does (so they drift). A few loop passes are outliers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vista_edge.geometry import sim3, so3
+from vista_edge.posegraph.graph import PoseGraph
+
+
+@dataclass(frozen=True)
+class GraphNoise:
+    """Measurement noise of a synthetic graph (all standard deviations)."""
+
+    rotation_rad: float = np.deg2rad(0.5)
+    translation_rel: float = 0.01  # fraction of the pass' baseline
+    translation_abs: float = 0.002  # metres, in the pass' scale
+    pass_log_scale: float = 0.15  # spread of the unknown per-pass scale λ_p
+    scale_edge_log: float = 0.01  # noise of the depth-ratio scale measurement
+    outlier_fraction: float = 0.01  # loop passes replaced by a wrong relative pose
+
+
+NOISE_FREE = GraphNoise(0.0, 0.0, 0.0, 0.15, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class SyntheticGraph:
+    """A graph as plain arrays: nodes (M,), edges (E,), and per-view ground truth world_T_cam (V, 4, 4)."""
+
+    node_view: np.ndarray  # (M,) view of each node
+    node_gt: np.ndarray  # (M, 4, 4) exact Sim(3) node poses (scale 1/λ_p of the node's pass)
+    node_init: np.ndarray  # (M, 4, 4) initial poses, chained as the official code does
+    edge_a: np.ndarray  # (E,)
+    edge_b: np.ndarray  # (E,)
+    edge_kind: np.ndarray  # (E,) "pose" | "loop" | "scale"
+    edge_transform: np.ndarray  # (E, 4, 4) b_T_a for pose/loop edges; Sim3(s) for scale edges
+    edge_scale: np.ndarray  # (E,) measured scale (scale edges; 1 otherwise)
+    edge_conf: np.ndarray  # (E,) pose confidence or scale-edge confidence
+    edge_outlier: np.ndarray  # (E,) bool
+    view_gt: np.ndarray  # (V, 4, 4) ground-truth world_T_cam (SE(3))
+    view_first_node: np.ndarray  # (V,) first node of each view
+
+    def build(self, world_T_nodes: np.ndarray | None = None) -> PoseGraph:
+        """A PoseGraph with every node and edge, starting from `world_T_nodes` (default: the chained init)."""
+        graph = PoseGraph()
+        self.add_to(graph, world_T_nodes)
+        return graph
+
+    def add_to(self, graph: PoseGraph, world_T_nodes: np.ndarray | None = None, view_offset: int = 0) -> int:
+        """Append this graph's nodes (views shifted by `view_offset`) and edges to `graph`; returns the node offset."""
+        offset = graph.num_nodes
+        poses = self.node_init if world_T_nodes is None else world_T_nodes
+        for view, pose in zip(self.node_view.tolist(), poses, strict=True):
+            graph.add_node(view + view_offset, pose)
+        for a, b, kind, T, s, c in zip(
+            self.edge_a.tolist(),
+            self.edge_b.tolist(),
+            self.edge_kind.tolist(),
+            self.edge_transform,
+            self.edge_scale.tolist(),
+            self.edge_conf.tolist(),
+            strict=True,
+        ):
+            if kind == "scale":
+                graph.add_scale_edge(a + offset, b + offset, s, c)
+            else:
+                graph.add_pose_edge(a + offset, b + offset, T, c, loop=kind == "loop")
+        return offset
+
+
+def room_trajectory(num_views: int, rng: np.random.Generator, step_m: float = 0.15) -> np.ndarray:
+    """Hand-held-like laps of a 5 m x 3 m room (world_T_cam (V, 4, 4)): heading along the path, wobble."""
+    circumference = 2 * np.pi * np.sqrt((2.5**2 + 1.5**2) / 2)
+    u = np.arange(num_views) * step_m / circumference * 2 * np.pi
+    position = np.stack([2.5 * np.cos(u), 1.5 * np.sin(u), 1.2 + 0.1 * np.sin(3 * u)], axis=-1)
+    position += 0.03 * rng.standard_normal(position.shape)
+    yaw = u + np.pi / 2 + 0.1 * np.sin(0.7 * u)
+    # Camera looks along +z; base frame: z forward (heading), x right, y down.
+    heading = np.stack([np.cos(yaw), np.sin(yaw), np.zeros_like(yaw)], -1)
+    down = np.broadcast_to([0.0, 0.0, -1.0], heading.shape)
+    right = np.cross(down, heading)
+    R_base = np.stack([right, down, heading], axis=-1)
+    wobble = so3.exp(np.deg2rad(3.0) * rng.standard_normal((num_views, 3)))
+    return sim3.from_rotation_translation_scale(R_base @ wobble, position, 1.0)
+
+
+def _similarity(T: np.ndarray, s: float) -> np.ndarray:
+    out = T.copy()
+    out[:3, :3] *= s
+    return out
+
+
+def make_graph(
+    num_views: int,
+    seed: int = 0,
+    neighbors: int = 3,
+    noise: GraphNoise | None = None,
+    loop_every: int = 4,
+    loop_edges: int = 2,
+    loop_min_gap: int = 40,
+    loop_radius_m: float = 0.4,
+    step_m: float = 0.15,
+) -> SyntheticGraph:
+    """A ViSTA-style graph over `num_views` views of `room_trajectory` (deterministic in `seed`)."""
+    noise = noise or GraphNoise()
+    rng = np.random.default_rng(seed)
+    view_gt = room_trajectory(num_views, rng, step_m)
+    positions = view_gt[:, :3, 3]
+    node_view: list[int] = []
+    node_gt: list[np.ndarray] = []
+    node_init: list[np.ndarray] = []
+    first_node = np.full(num_views, -1)
+    edges: list[tuple[int, int, str, np.ndarray, float, float, bool]] = []
+
+    def add_node(view: int, inv_scale: float, init: np.ndarray) -> int:
+        node_view.append(view)
+        node_gt.append(_similarity(view_gt[view], inv_scale))
+        node_init.append(init)
+        return len(node_view) - 1
+
+    def later_node(view: int, inv_scale: float) -> int:
+        """A second or later node of `view`, with its scale edge to the first node."""
+        f = first_node[view]
+        true_ratio = inv_scale / sim3.scale(node_gt[f])
+        s = float(true_ratio * np.exp(noise.scale_edge_log * rng.standard_normal()))
+        n = add_node(view, inv_scale, node_init[f] @ _similarity(np.eye(4), s))
+        edges.append((n, f, "scale", _similarity(np.eye(4), s), s, float(rng.uniform(3.0, 10.0)), False))
+        return n
+
+    def add_pass(i: int, j: int, loop: bool) -> None:
+        lam = float(np.exp(noise.pass_log_scale * rng.standard_normal()))
+        j_T_i = sim3.inverse(view_gt[j]) @ view_gt[i]
+        measured = j_T_i.copy()
+        measured[:3, :3] = j_T_i[:3, :3] @ so3.exp(noise.rotation_rad * rng.standard_normal(3))
+        baseline = np.linalg.norm(j_T_i[:3, 3])
+        sd = noise.translation_rel * baseline + noise.translation_abs
+        measured[:3, 3] = lam * (j_T_i[:3, 3] + sd * rng.standard_normal(3))
+        outlier = loop and rng.uniform() < noise.outlier_fraction
+        if outlier:
+            measured[:3, :3] = measured[:3, :3] @ so3.exp(np.deg2rad(25.0) * rng.standard_normal(3))
+            measured[:3, 3] += lam * 0.5 * rng.standard_normal(3)
+        inv_scale = 1.0 / lam
+        if first_node[i] < 0:  # new view: N_i = N_j' · T_ij, N_j' created first in this pass
+            nj = later_node(j, inv_scale)
+            ni = add_node(i, inv_scale, node_init[nj] @ measured)
+            first_node[i] = ni
+        else:
+            ni = later_node(i, inv_scale)
+            nj = later_node(j, inv_scale)
+        conf = float(rng.uniform(0.8, 1.6))
+        edges.append((ni, nj, "loop" if loop else "pose", measured, 1.0, conf, outlier))
+
+    first_node[0] = add_node(0, 1.0, view_gt[0].copy())
+    for i in range(1, num_views):
+        for j in range(max(0, i - neighbors), i):
+            add_pass(i, j, loop=False)
+        if i % loop_every == 0 and i > loop_min_gap:
+            distance = np.linalg.norm(positions[: i - loop_min_gap] - positions[i], axis=1)
+            close = np.flatnonzero(distance < loop_radius_m)
+            chosen: list[int] = []
+            for j in close[np.argsort(distance[close])].tolist():
+                if all(abs(j - c) > loop_min_gap for c in chosen):
+                    chosen.append(j)
+                if len(chosen) == loop_edges:
+                    break
+            for j in chosen:
+                add_pass(i, j, loop=True)
+    a, b, kind, T, s, c, out = zip(*edges, strict=True)
+    return SyntheticGraph(
+        np.array(node_view),
+        np.array(node_gt),
+        np.array(node_init),
+        np.array(a),
+        np.array(b),
+        np.array(kind),
+        np.array(T),
+        np.array(s),
+        np.array(c),
+        np.array(out),
+        view_gt,
+        first_node,
+    )
