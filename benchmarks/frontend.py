@@ -1,0 +1,132 @@
+"""Frontend speed: torch eager vs onnxruntime fp32 vs onnxruntime int8, measured in one run.
+
+    .venv/bin/python benchmarks/frontend.py                 # full size, random weights (~3.5 GB RAM extra)
+    .venv/bin/python benchmarks/frontend.py --tiny          # smoke run on the tiny config
+
+Times the encoder (one view), the decoder + pose head (one pair) and the point head (one
+view), each as the best of --repeat runs after two warm-ups, engines interleaved run by run (on a
+shared machine the minimum is the least disturbed estimate of each engine's cost), all on the same
+thread count. Prints ms, ratios against torch eager and the issue's targets
+(onnxruntime fp32 <= 0.77x torch, int8 <= 0.25x torch with encoder-token cosine >= 0.999).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+import torch
+
+from export.checkpoint import build_model
+from export.config import STAConfig
+from export.pipeline import ExportRequest, export_model
+from export.tiny import TINY_CONFIG, tiny_state_dict
+from export.verify import sample_inputs, token_cosine
+from vista_edge.contract import DECODER, ENCODER, POINT_HEAD
+
+FP32_TARGET = 0.77
+INT8_TARGET = 0.25
+COSINE_TARGET = 0.999
+
+
+def onnx_runners(
+    folder: Path, threads: int, feeds: dict[str, dict[str, np.ndarray]]
+) -> dict[str, Callable[[], object]]:
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = threads
+    runners = {}
+    for role in (ENCODER, DECODER, POINT_HEAD):
+        session = ort.InferenceSession(str(folder / f"{role}.onnx"), options, providers=["CPUExecutionProvider"])
+        runners[role] = lambda session=session, feed=feeds[role]: session.run(None, feed)
+    return runners
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tiny", action="store_true", help="use the tiny config instead of the full-size network")
+    parser.add_argument("--repeat", type=int, default=7)
+    parser.add_argument("--threads", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--keep", type=Path, help="export into (and reuse from) this folder instead of a temporary one")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    config = TINY_CONFIG if args.tiny else STAConfig()
+    model, _ = build_model(tiny_state_dict(seed=0, config=config))
+    image_i, image_j = sample_inputs()
+    with torch.no_grad():
+        tokens_i = model.encode(torch.from_numpy(image_i))
+        tokens_j = model.encode(torch.from_numpy(image_j))
+        decoded = model.decode(tokens_i, tokens_j)
+    feeds = {
+        ENCODER: {"image": image_i},
+        DECODER: {"tokens_i": tokens_i.numpy(), "tokens_j": tokens_j.numpy()},
+        POINT_HEAD: {"tokens": tokens_i.numpy(), "hidden": decoded.hidden_ij.numpy()},
+    }
+    torch_runs = {
+        ENCODER: lambda: model.encode(torch.from_numpy(image_i)),
+        DECODER: lambda: model.decode(tokens_i, tokens_j),
+        POINT_HEAD: lambda: model.points(tokens_i, decoded.hidden_ij),
+    }
+    with tempfile.TemporaryDirectory(prefix="vista-bench-") as scratch:
+        root = args.keep or Path(scratch)
+        engines: dict[str, dict[str, Callable[[], object]]] = {"torch eager": torch_runs}
+        for precision in ("fp32", "int8"):
+            folder = root / precision
+            if not (folder / "manifest.json").is_file():
+                export_model(
+                    model, "benchmark", ExportRequest(folder, precision, verify=False), progress=lambda _: None
+                )
+            engines[f"onnxruntime {precision}"] = onnx_runners(folder, args.threads, feeds)
+        cosine = token_cosine(engines["onnxruntime int8"][ENCODER]()[0], tokens_i.numpy())
+        with torch.no_grad():
+            results = interleaved_best(engines, args.repeat)
+    print_table(results, config, args.threads, cosine)
+
+
+def interleaved_best(engines: dict[str, dict[str, Callable[[], object]]], repeat: int) -> dict[str, dict[str, float]]:
+    """Best ms per engine and graph, engines alternating run by run so that load from other
+    processes on the machine hits all of them alike."""
+    times: dict[str, dict[str, list[float]]] = {engine: {role: [] for role in runs} for engine, runs in engines.items()}
+    for role in (ENCODER, DECODER, POINT_HEAD):
+        for runs in engines.values():
+            for _ in range(2):
+                runs[role]()
+        for _ in range(repeat):
+            for engine, runs in engines.items():
+                start = time.perf_counter()
+                runs[role]()
+                times[engine][role].append(1000.0 * (time.perf_counter() - start))
+    return {engine: {role: min(t) for role, t in by_role.items()} for engine, by_role in times.items()}
+
+
+def _verdict(value: float, limit: float, at_most: bool) -> str:
+    ok = value <= limit if at_most else value >= limit
+    return "met" if ok else "MISSED"
+
+
+def print_table(results: dict[str, dict[str, float]], config: STAConfig, threads: int, cosine: float) -> None:
+    baseline = results["torch eager"]
+    size = "tiny" if config == TINY_CONFIG else "full size"
+    versions = f"onnxruntime {ort.__version__}, torch {torch.__version__}"
+    print(f"\nfrontend benchmark: {size}, {threads} threads, CPU, {versions}")
+    print(f"{'engine':<18}" + "".join(f"{role + ' ms':>16}{'ratio':>8}" for role in baseline))
+    for engine, times in results.items():
+        cells = "".join(f"{times[role]:16.1f}{times[role] / baseline[role]:8.2f}" for role in baseline)
+        print(f"{engine:<18}{cells}")
+    total = {engine: sum(times.values()) for engine, times in results.items()}
+    fp32 = total["onnxruntime fp32"] / total["torch eager"]
+    int8 = total["onnxruntime int8"] / total["torch eager"]
+    print(f"total ratio fp32 {fp32:.2f} (target <= {FP32_TARGET}): {_verdict(fp32, FP32_TARGET, True)}")
+    print(f"total ratio int8 {int8:.2f} (target <= {INT8_TARGET}): {_verdict(int8, INT8_TARGET, True)}")
+    print(
+        f"int8 encoder token cosine {cosine:.5f} (target >= {COSINE_TARGET}): {_verdict(cosine, COSINE_TARGET, False)}"
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,126 @@
+"""`vista-export`: turn the official STA checkpoint into verified ONNX graphs.
+
+Parsing imports nothing heavy; torch and onnx load only once the arguments are valid.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from vista_edge.contract import PRECISIONS
+from vista_edge.entry import run_entry_point
+from vista_edge.errors import ConfigError
+
+PROGRAM = "vista-export"
+DESCRIPTION = """\
+Export the ViSTA-SLAM STA frontend checkpoint (frontend_sta_weights.pth) to three ONNX
+graphs (encoder, decoder + pose head, point head) plus manifest.json, verify them against
+the PyTorch network on bundled sample images, and write them only if they pass.
+"""
+EPILOG = """\
+examples:
+  vista-export frontend_sta_weights.pth -o model_fp32
+  vista-export frontend_sta_weights.pth -o model_int8 --precision int8     # CPU robots
+  vista-export frontend_sta_weights.pth -o model_fp16 --precision fp16     # GPU robots
+  vista-export --tiny -o models/tiny                                      # tiny seeded test model
+
+The model size is inferred from the checkpoint's tensor shapes; --override KEY=VALUE
+(e.g. dec_depth=12) changes it, and the checkpoint must then match it exactly.
+"""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROGRAM, description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "checkpoint",
+        nargs="?",
+        type=Path,
+        metavar="CHECKPOINT",
+        help="official checkpoint (.pth/.pt, {'model': sd} or a bare state dict)",
+    )
+    parser.add_argument("-o", "--output", type=Path, help="export folder (default: vista-model-PRECISION)")
+    parser.add_argument(
+        "--precision", choices=PRECISIONS, default="fp32", help="fp32 (default), fp16 (GPU) or int8 (CPU)"
+    )
+    parser.add_argument(
+        "--verify",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="compare onnxruntime with PyTorch (default on)",
+    )
+    parser.add_argument(
+        "--force", action="store_true", help="write the graphs even if verification misses its tolerance"
+    )
+    parser.add_argument("--tiny", action="store_true", help="export the tiny seeded model instead of a checkpoint")
+    parser.add_argument("--seed", type=int, default=None, help="seed of the --tiny weights (default 0)")
+    parser.add_argument(
+        "--override",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override an inferred config value (repeatable)",
+    )
+    parser.add_argument(
+        "--trust-pickle", action="store_true", help="allow arbitrary pickled objects (only for files you trust)"
+    )
+    return parser
+
+
+def parse_overrides(items: Sequence[str]) -> dict[str, object]:
+    """KEY=VALUE pairs; integer values, `layer_dims` as a comma-separated list."""
+    overrides: dict[str, object] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        try:
+            if not sep:
+                raise ValueError
+            overrides[key] = tuple(int(v) for v in value.split(",")) if key == "layer_dims" else int(value)
+        except ValueError:
+            raise ConfigError(f"--override {item!r} must be KEY=INTEGER (layer_dims=A,B,C,D)") from None
+    return overrides
+
+
+def run(args: argparse.Namespace) -> int:
+    from export.checkpoint import build_model, load_checkpoint
+    from export.pipeline import ExportRequest, export_model, stage
+    from export.tiny import DEFAULT_SEED, state_digest, tiny_state_dict
+
+    output = args.output or Path(f"vista-model-{args.precision}")
+    request = ExportRequest(output, args.precision, args.verify, args.force)
+    overrides = parse_overrides(args.override)
+    with stage(print, "load checkpoint" if not args.tiny else "generate tiny weights"):
+        if args.tiny:
+            state = tiny_state_dict(DEFAULT_SEED if args.seed is None else args.seed)
+            model, _ = build_model(state, overrides, "tiny model")
+            checkpoint_sha256 = state_digest(state)
+        else:
+            loaded = load_checkpoint(args.checkpoint, overrides, trust_pickle=args.trust_pickle)
+            model, checkpoint_sha256 = loaded.model, loaded.sha256
+    result = export_model(model, checkpoint_sha256, request)
+    if not args.verify:
+        print("  not verified against PyTorch (--no-verify)")
+    print(f"wrote {result.output_dir}/ ({args.precision}); use it with OnnxFrontend('{result.output_dir}')")
+    return 0
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.tiny == (args.checkpoint is not None):
+        parser.error("give a CHECKPOINT or --tiny (exactly one)")
+    if args.seed is not None and not args.tiny:
+        parser.error("--seed only applies to --tiny")
+    return run(args)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_entry_point(PROGRAM, _main, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,121 @@
+"""The export job as a library call: STA model in, verified export folder out.
+
+Stages: trace the three graphs, convert to the requested precision, stamp metadata,
+verify against PyTorch on the sample pair, then move the graphs into place and write
+the manifest last, so a folder with a manifest is always complete and verified. A
+variant that misses its tolerance is not written unless `force` is set.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import onnx
+
+from export.model import STA
+from export.onnx_export import OPSET, save_graph, stamp_metadata, trace_to_onnx
+from export.precision import convert
+from export.verify import VerifyReport, compare, onnx_outputs, sample_inputs, torch_reference
+from vista_edge import __version__
+from vista_edge.contract import PRECISIONS, ROLES, GraphEntry, Manifest, graph_io, sha256_file, write_manifest
+from vista_edge.errors import ModelError, OutputError
+
+Progress = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class ExportRequest:
+    output_dir: Path
+    precision: str = "fp32"
+    verify: bool = True
+    force: bool = False
+
+    def __post_init__(self) -> None:
+        if self.precision not in PRECISIONS:
+            raise ModelError(f"unknown precision {self.precision!r}; choose one of {', '.join(PRECISIONS)}")
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    output_dir: Path
+    manifest: Manifest
+    report: VerifyReport | None
+
+
+@contextmanager
+def stage(progress: Progress, name: str) -> Iterator[None]:
+    """One progress line per stage, with its wall time."""
+    start = time.perf_counter()
+    yield
+    progress(f"{name:<28} {time.perf_counter() - start:7.1f} s")
+
+
+def _graph_file(role: str) -> str:
+    return f"{role}.onnx"
+
+
+def _prepare_output(folder: Path) -> None:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputError(f"cannot create {folder}: {err.strerror}; choose a writable folder with -o") from None
+    if not folder.is_dir():
+        raise OutputError(f"{folder} is not a folder; choose another output with -o")
+
+
+def export_model(
+    model: STA, checkpoint_sha256: str, request: ExportRequest, progress: Progress = print
+) -> ExportResult:
+    """Export, verify and write one precision of `model` into `request.output_dir`."""
+    out = request.output_dir
+    _prepare_output(out)
+    config = model.config.to_json()
+    graphs = {
+        role: GraphEntry(role, _graph_file(role), "", graph_io(role, config["enc_embed_dim"], config["dec_embed_dim"]))
+        for role in ROLES
+    }
+    draft = Manifest(request.precision, OPSET, __version__, checkpoint_sha256, config, graphs)
+    with tempfile.TemporaryDirectory(prefix=".vista-export-", dir=out) as staging_name:
+        staging = Path(staging_name)
+        for role in ROLES:
+            with stage(progress, f"export {role} ({request.precision})"):
+                proto = convert(trace_to_onnx(role, model), request.precision)
+                stamp_metadata(proto, draft.graph_metadata(role))
+                onnx.checker.check_model(proto)
+                save_graph(proto, staging / _graph_file(role))
+                del proto
+        report = _verify(model, staging, request, progress) if request.verify else None
+        with stage(progress, "write"):
+            hashed = {}
+            for role in ROLES:
+                target = out / _graph_file(role)
+                shutil.move(staging / _graph_file(role), target)
+                hashed[role] = GraphEntry(role, target.name, sha256_file(target), graphs[role].io)
+            verification = report.to_json() if report else {}
+            manifest = Manifest(request.precision, OPSET, __version__, checkpoint_sha256, config, hashed, verification)
+            write_manifest(out, manifest)
+    return ExportResult(out, manifest, report)
+
+
+def _verify(model: STA, staging: Path, request: ExportRequest, progress: Progress) -> VerifyReport:
+    with stage(progress, "verify against PyTorch"):
+        image_i, image_j = sample_inputs()
+        reference = torch_reference(model, image_i, image_j)
+        outputs = onnx_outputs({role: staging / _graph_file(role) for role in ROLES}, image_i, image_j)
+        report = compare(request.precision, outputs, reference)
+    progress(f"  {report.summary()}")
+    failures = report.failures()
+    if failures and not request.force:
+        raise ModelError(
+            f"{request.precision} graphs miss their tolerance ({'; '.join(failures)}); nothing written, "
+            "rerun with --force to keep them"
+        )
+    if failures:
+        progress(f"  WARNING: writing despite: {'; '.join(failures)} (--force)")
+    return report

@@ -1,0 +1,54 @@
+"""Reduced-precision graphs keep the contract (fp32 I/O) and the numerically touchy ops in fp32."""
+
+from __future__ import annotations
+
+import onnx
+import pytest
+from onnx import TensorProto
+
+from export.checkpoint import build_model
+from export.onnx_export import trace_to_onnx
+from export.precision import FP32_OPS, convert
+from export.tiny import tiny_state_dict
+
+
+@pytest.fixture(scope="module")
+def decoder_fp32() -> onnx.ModelProto:
+    model, _ = build_model(tiny_state_dict())
+    return trace_to_onnx("decoder", model)
+
+
+def _types(proto: onnx.ModelProto) -> dict[str, int]:
+    inferred = onnx.shape_inference.infer_shapes(proto)
+    graph = inferred.graph
+    types = {v.name: v.type.tensor_type.elem_type for v in [*graph.value_info, *graph.input, *graph.output]}
+    types.update({init.name: init.data_type for init in graph.initializer})
+    return types
+
+
+def test_fp16_keeps_io_and_sensitive_ops_in_fp32(decoder_fp32: onnx.ModelProto) -> None:
+    proto = convert(decoder_fp32, "fp16")
+    graph = proto.graph
+    assert all(v.type.tensor_type.elem_type == TensorProto.FLOAT for v in [*graph.input, *graph.output])
+    weights = [init for init in graph.initializer if len(init.dims) == 2]
+    assert weights and all(init.data_type == TensorProto.FLOAT16 for init in weights)
+    types = _types(proto)
+    sensitive = [node for node in graph.node if node.op_type in FP32_OPS]
+    assert {"LayerNormalization", "Softmax", "Sigmoid"} <= {node.op_type for node in sensitive}
+    for node in sensitive:
+        assert types.get(node.input[0]) == TensorProto.FLOAT, (node.op_type, node.name)
+
+
+def test_int8_quantises_weight_matmuls_only(decoder_fp32: onnx.ModelProto) -> None:
+    proto = convert(decoder_fp32, "int8")
+    weights = {init.name for init in decoder_fp32.graph.initializer}
+    fp32_ops = decoder_fp32.graph.node
+    linear = sum(1 for n in fp32_ops if n.op_type == "Gemm" or (n.op_type == "MatMul" and n.input[1] in weights))
+    attention = sum(1 for n in fp32_ops if n.op_type == "MatMul" and n.input[1] not in weights)
+    # 4 blocks x 2 streams x 8 projections + decoder_embed x 2 + pose MLP (6 Gemm) x 2 streams
+    assert linear == 4 * 2 * 8 + 2 + 2 * 6
+    ops = [node.op_type for node in proto.graph.node]
+    assert ops.count("MatMulInteger") == linear
+    assert ops.count("MatMul") == attention == 4 * 2 * 2 * 2  # q.k and attn.v of self and cross attention stay float
+    graph = proto.graph
+    assert all(v.type.tensor_type.elem_type == TensorProto.FLOAT for v in [*graph.input, *graph.output])
