@@ -1,0 +1,1 @@
+"""Pose outputs of live operation: MAVLink to a flight controller, a plain UDP JSON stream."""

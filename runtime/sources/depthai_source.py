@@ -1,0 +1,248 @@
+"""An OAK camera through DepthAI v3 (`--camera oak`, extra `depthai`).
+
+The pipeline has a device front and a host back. Front: RGB requested small on the device
+(the network only needs 224 x 224), optional stereo depth aligned to RGB (the metric-scale
+source) and the IMU (start-frame levelling). Back, on the host: `Sync` pairs RGB with depth,
+and `FrameSink` (a ThreadedHostNode) turns each group into a `Frame` in a one-frame slot,
+the frame loop always taking the newest. Device timestamps are synced to the host's
+monotonic clock by DepthAI. A USB2 link is warned about; after an X_LINK_ERROR (unplugged,
+brown-out) the pipeline is rebuilt every second until the device is back.
+
+`replay_video` swaps the device front for `ReplayVideo`, so the host back runs (and is
+tested) without a device.
+"""
+
+from __future__ import annotations
+
+import datetime
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from runtime.sources.base import Frame, ImuSample
+from runtime.sources.realtime import LatestFrameSlot
+from vista_edge.errors import CameraError
+
+RECONNECT_S = 1.0
+STEREO_SIZE = (640, 400)
+IMU_RATE_HZ = 100
+SYNC_THRESHOLD = datetime.timedelta(milliseconds=20)
+SLOW_USB = ("LOW", "FULL", "HIGH")  # HIGH is USB2's 480 Mbit/s
+
+
+@dataclass(frozen=True)
+class OakRequest:
+    width: int = 640
+    height: int = 480
+    fps: float = 30.0
+    depth: bool = True
+    replay_video: Path | None = None
+
+
+def import_depthai() -> Any:
+    try:
+        import depthai
+    except ImportError:
+        raise CameraError("--camera oak needs DepthAI v3: pip install 'vista-edge[depthai]'") from None
+    return depthai
+
+
+def timestamp_ns(delta: datetime.timedelta) -> int:
+    """DepthAI's host-synced steady-clock timestamp (a timedelta) -> monotonic ns."""
+    return (delta // datetime.timedelta(microseconds=1)) * 1000
+
+
+def depth_metres(depth_mm: np.ndarray) -> np.ndarray:
+    """RAW16 stereo depth in millimetres (0 = no measurement) -> float32 metres, NaN where missing."""
+    metres = depth_mm.astype(np.float32) * np.float32(1e-3)
+    metres[depth_mm == 0] = np.nan
+    return metres
+
+
+def imu_samples(packets: list[Any]) -> tuple[ImuSample, ...]:
+    """IMUData messages -> samples (accelerometer time), in arrival order."""
+    samples = []
+    for message in packets:
+        for packet in message.packets:
+            accel, gyro = packet.acceleroMeter, packet.gyroscope
+            samples.append(
+                ImuSample(
+                    timestamp_ns=timestamp_ns(accel.getTimestamp()),
+                    gyro=np.array([gyro.x, gyro.y, gyro.z]),
+                    accel=np.array([accel.x, accel.y, accel.z]),
+                )
+            )
+    return tuple(samples)
+
+
+def make_frame_sink(dai: Any) -> type:
+    """The ThreadedHostNode class (built lazily: it subclasses a depthai type)."""
+
+    class FrameSink(dai.node.ThreadedHostNode):
+        """Host node: synced RGB (+ depth) groups and IMU packets -> `Frame`s in a slot."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.frames = self.createInput()
+            self.frames.setBlocking(False)
+            self.frames.setMaxSize(1)
+            self.imu = self.createInput()
+            self.imu.setBlocking(False)
+            self.imu.setMaxSize(50)
+            self.slot: LatestFrameSlot | None = None
+            self.intrinsics: np.ndarray | None = None
+            self.seq = 0
+
+        def run(self) -> None:
+            while self.isRunning():
+                try:
+                    group = self.frames.get()
+                except RuntimeError:
+                    return  # the pipeline stopped: the queue was closed
+                self.slot.put(self.to_frame(group, self.imu.tryGetAll() if self.imu.isConnected() else []))
+
+        def to_frame(self, group: Any, imu: list[Any]) -> Frame:
+            rgb_msg = group["rgb"]
+            rgb = np.ascontiguousarray(rgb_msg.getCvFrame()[..., ::-1])  # BGR888i -> RGB
+            depth = depth_metres(group["depth"].getFrame()) if "depth" in group.getMessageNames() else None
+            frame = Frame(
+                rgb=rgb,
+                timestamp_ns=timestamp_ns(rgb_msg.getTimestamp()),
+                seq=self.seq,
+                depth=depth,
+                imu=imu_samples(imu),
+                intrinsics=self.intrinsics,
+            )
+            self.seq += 1
+            return frame
+
+    return FrameSink
+
+
+def build_pipeline(dai: Any, request: OakRequest, slot: LatestFrameSlot) -> tuple[Any, Any]:
+    """(pipeline, its FrameSink) for the device or, with `replay_video`, for the host alone."""
+    pipeline = dai.Pipeline(False) if request.replay_video is not None else dai.Pipeline()
+    size = (request.width, request.height)
+    sync = pipeline.create(dai.node.Sync)
+    sync.setRunOnHost(True)
+    sync.setSyncThreshold(SYNC_THRESHOLD)
+    sink = pipeline.create(make_frame_sink(dai))
+    sink.slot = slot
+    if request.replay_video is not None:
+        replay = pipeline.create(dai.node.ReplayVideo)
+        replay.setReplayVideoFile(str(request.replay_video))
+        replay.setOutFrameType(dai.ImgFrame.Type.BGR888i)
+        replay.setLoop(False)
+        replay.setFps(request.fps)
+        manip = pipeline.create(dai.node.ImageManip)
+        manip.setRunOnHost(True)
+        manip.initialConfig.setOutputSize(*size)
+        manip.initialConfig.setFrameType(dai.ImgFrame.Type.BGR888i)
+        replay.out.link(manip.inputImage)
+        manip.out.link(sync.inputs["rgb"])
+    else:
+        camera = pipeline.create(dai.node.Camera).build(dai.CameraBoardSocket.CAM_A)
+        camera.requestOutput(size, dai.ImgFrame.Type.BGR888i, fps=request.fps).link(sync.inputs["rgb"])
+        if request.depth:
+            left = pipeline.create(dai.node.Camera).build(dai.CameraBoardSocket.CAM_B)
+            right = pipeline.create(dai.node.Camera).build(dai.CameraBoardSocket.CAM_C)
+            stereo = pipeline.create(dai.node.StereoDepth)
+            left.requestOutput(STEREO_SIZE, fps=request.fps).link(stereo.left)
+            right.requestOutput(STEREO_SIZE, fps=request.fps).link(stereo.right)
+            stereo.setDepthAlign(dai.CameraBoardSocket.CAM_A)
+            stereo.setOutputSize(*size)
+            stereo.depth.link(sync.inputs["depth"])
+        imu = pipeline.create(dai.node.IMU)
+        imu.enableIMUSensor([dai.IMUSensor.ACCELEROMETER_RAW, dai.IMUSensor.GYROSCOPE_RAW], IMU_RATE_HZ)
+        imu.setBatchReportThreshold(1)
+        imu.setMaxBatchReports(10)
+        imu.out.link(sink.imu)
+        calibration = pipeline.getDefaultDevice().readCalibration()
+        sink.intrinsics = np.array(calibration.getCameraIntrinsics(dai.CameraBoardSocket.CAM_A, *size))
+    sync.out.link(sink.frames)
+    return pipeline, sink
+
+
+def usb_warning(dai: Any, pipeline: Any) -> str | None:
+    speed = pipeline.getDefaultDevice().getUsbSpeed()
+    if speed.name in SLOW_USB:
+        return f"OAK link runs at USB {speed.name} speed (USB2 or slower): use a USB3 port and cable for full rate"
+    return None
+
+
+class DepthAISource:
+    """Frames from an OAK (or a replayed video through the same host nodes); see the module docstring."""
+
+    def __init__(self, request: OakRequest) -> None:
+        self.dai = import_depthai()
+        self.request = request
+        self.name = "oak" if request.replay_video is None else f"oak replay {request.replay_video}"
+        if request.replay_video is None and not self.dai.Device.getAllAvailableDevices():
+            raise CameraError(
+                "no OAK device found: check the USB cable, power and udev rules (or use --camera /dev/videoN)"
+            )
+        self.slot = LatestFrameSlot()
+        self.reconnects = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._supervise, name="oak-supervisor", daemon=True)
+
+    def _run_once(self) -> None:
+        pipeline, _ = build_pipeline(self.dai, self.request, self.slot)
+        if self.request.replay_video is None:
+            warning = usb_warning(self.dai, pipeline)
+            if warning:
+                print(f"vista-edge: warning: {warning}", file=sys.stderr)
+        pipeline.start()
+        try:
+            while pipeline.isRunning() and not self._stop.is_set():
+                time.sleep(0.05)
+        finally:
+            pipeline.stop()
+
+    def _supervise(self) -> None:
+        error: BaseException | None = None
+        while not self._stop.is_set():
+            try:
+                self._run_once()
+            except RuntimeError as err:
+                if "X_LINK" not in str(err) or self.request.replay_video is not None:
+                    error = CameraError(f"OAK pipeline failed: {err}")
+                    break
+                print(f"vista-edge: warning: OAK link lost ({err}); reconnecting", file=sys.stderr)
+                self._stop.wait(RECONNECT_S)
+                self.reconnects += 1
+                continue
+            if self.request.replay_video is not None:
+                break  # the recording ended
+            print("vista-edge: warning: OAK pipeline stopped; reconnecting", file=sys.stderr)
+            self._stop.wait(RECONNECT_S)
+            self.reconnects += 1
+        self.slot.finish(error)
+
+    def __iter__(self) -> Iterator[Frame]:
+        if not self._thread.is_alive() and not self._stop.is_set():
+            self._thread.start()
+        while not self._stop.is_set():
+            frame = self.slot.take(timeout_s=0.5)
+            if frame is not None:
+                yield frame
+            elif self.slot.closed:
+                return
+
+    @property
+    def dropped(self) -> int:
+        return self.slot.dropped
+
+    def expected_frames(self) -> int | None:
+        return None
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=5.0)

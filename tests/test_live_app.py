@@ -1,0 +1,186 @@
+"""End to end: realtime-paced recordings through the live loop to MAVLink and UDP JSON."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import cv2
+import numpy as np
+import pytest
+from conftest import REPO, TINY_MODEL
+from live_helpers import MavReader, free_udp_port, socket_reader
+from oracle_frontend import OracleAdapter, render_sequence
+
+from runtime.cli_run import build_parser
+from runtime.live import app
+
+pytestmark = pytest.mark.slow
+
+
+class Listener:
+    """Collects MAVLink from a UDP port in a thread until stopped."""
+
+    def __init__(self) -> None:
+        self.port = free_udp_port()
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", self.port))
+        self.reader: MavReader = socket_reader(self.sock)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.reader.pump(0.05)
+
+    def close(self) -> MavReader:
+        time.sleep(0.2)
+        self._stop.set()
+        self._thread.join()
+        self.sock.close()
+        return self.reader
+
+
+def sim3_ate(estimate: np.ndarray, truth: np.ndarray) -> float:
+    """RMS position error after the best similarity alignment (Umeyama)."""
+    mu_e, mu_t = estimate.mean(0), truth.mean(0)
+    e, t = estimate - mu_e, truth - mu_t
+    u, s, vt = np.linalg.svd(t.T @ e / len(e))
+    d = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
+    rotation = u @ d @ vt
+    scale = np.trace(np.diag(s) @ d) / e.var(0).sum()
+    aligned = scale * e @ rotation.T + mu_t
+    return float(np.sqrt(np.mean(np.sum((aligned - truth) ** 2, axis=1))))
+
+
+def test_oracle_run_streams_a_tracked_pose_for_every_frame(tmp_path):
+    folder = render_sequence("loop2")
+    oracle = OracleAdapter(folder)
+    listener = Listener()
+    argv = ["--tum", str(folder), "--realtime", "--realtime-speed", "0.5", "--duration", "4", "-o", str(tmp_path)]
+    argv += ["--mavlink", f"udpout:127.0.0.1:{listener.port}", "--allow-unscaled", "--level-wait", "0", "-q"]
+    assert app.run_live(build_parser().parse_args(argv), frontend=oracle) == 0
+    reader = listener.close()
+    summary = json.loads((tmp_path / "live_summary.json").read_text())
+    odometry = reader.of_type("ODOMETRY")
+    assert summary["poses"] == summary["frames"] >= 40  # one pose per frame, none held back
+    assert len(odometry) == summary["links"]["mavlink"]["poses_sent"] >= 0.95 * summary["poses"]
+    assert np.all(np.diff([m.time_usec for m in odometry]) > 0)
+    tracked = [m for m in odometry if m.quality > 0]
+    assert len(tracked) >= 0.5 * len(odometry), f"only {len(tracked)} of {len(odometry)} frames tracked"
+    assert len(np.loadtxt(tmp_path / "live_poses.tum")) == summary["poses"]
+    assert (tmp_path / "trajectory.npy").is_file() and (tmp_path / "summary.json").is_file()
+    assert summary["keyframe_switches"] >= 3
+    rows = np.loadtxt(tmp_path / "live_poses.csv", delimiter=",", skiprows=1)
+    good = rows[rows[:, 9] > 0]
+    truth = np.array([oracle.sequence.pose(int(seq))[:3, 3] for seq in good[:, 0]])
+    path_m = np.sum(np.linalg.norm(np.diff(truth, axis=0), axis=1))
+    assert sim3_ate(good[:, 2:5], truth) < 0.1 * path_m
+
+
+def write_video(path, frames: int = 75) -> None:
+    from seqio import Sequence
+
+    sequence = Sequence(str(render_sequence("loop2")))
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (320, 240))
+    for k in range(frames):
+        writer.write(cv2.cvtColor(sequence.rgb(k), cv2.COLOR_RGB2BGR))
+    writer.release()
+
+
+@pytest.mark.parametrize(("stop_signal", "exit_code"), [(signal.SIGTERM, 0), (signal.SIGINT, 130)])
+def test_cli_video_realtime_tiny_model_streams_then_stops_cleanly(tmp_path, stop_signal, exit_code):
+    video = tmp_path / "flight.avi"
+    write_video(video)
+    listener = Listener()
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "runtime.cli", "--video", str(video), "--realtime", "--model", str(TINY_MODEL)]
+    command += [
+        "--mavlink",
+        f"udpout:127.0.0.1:{listener.port}",
+        "--allow-unscaled",
+        "--level-wait",
+        "0",
+        "-o",
+        str(out),
+    ]
+    process = subprocess.Popen(
+        command, cwd=REPO, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(REPO)}
+    )
+    deadline = time.monotonic() + 60
+    while not listener.reader.of_type("ODOMETRY") and time.monotonic() < deadline and process.poll() is None:
+        time.sleep(0.05)  # model loading: the stream starts when the keyframe process is ready
+    time.sleep(2.0)
+    process.send_signal(stop_signal)
+    _, stderr = process.communicate(timeout=60)
+    reader = listener.close()
+    assert process.returncode == exit_code, stderr
+    summary = json.loads((out / "live_summary.json").read_text())
+    assert summary["stopped_by"] == stop_signal.name
+    for name in ("live_poses.tum", "trajectory.npy", "summary.json", "trajectory_tum.txt"):
+        assert (out / name).is_file(), name
+    odometry = reader.of_type("ODOMETRY")
+    # the link sends the newest sample only: under load one may be replaced before it leaves
+    assert len(odometry) == summary["links"]["mavlink"]["poses_sent"] >= 0.95 * summary["poses"]
+    assert summary["poses"] >= 30
+    spacing_s = np.diff([m.time_usec for m in odometry]) * 1e-6
+    assert np.all(spacing_s > 0) and np.median(spacing_s) == pytest.approx(1 / 30, abs=0.01)
+    assert reader.of_type("HEARTBEAT")
+    assert "capture-to-send latency over" in stderr and "VISO_DELAY_MS" in stderr
+
+
+@pytest.mark.skipif(shutil.which("mavproxy.py") is None, reason="MAVProxy is not installed")
+def test_mavproxy_routes_the_stream_unchanged(tmp_path):
+    listener = Listener()
+    router_port = free_udp_port()
+    router = subprocess.Popen(
+        [
+            "mavproxy.py",
+            f"--master=udpin:127.0.0.1:{router_port}",
+            f"--out=udpout:127.0.0.1:{listener.port}",
+            "--daemon",
+            "--non-interactive",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        time.sleep(2.0)
+        from live_helpers import make_sample
+
+        from runtime.outputs.link import parse_endpoint
+        from runtime.outputs.mavlink import MavlinkConfig, MavlinkOutput
+
+        output = MavlinkOutput(MavlinkConfig(parse_endpoint(f"udpout:127.0.0.1:{router_port}")))
+        start = time.monotonic_ns()
+        for seq in range(30):
+            output.submit(make_sample(seq, start + seq * 33_333_333))
+            time.sleep(0.033)
+        time.sleep(0.5)
+        output.close()
+    finally:
+        router.terminate()
+        router.wait(timeout=10)
+    odometry = listener.close().of_type("ODOMETRY")
+    assert len(odometry) >= 25
+    assert {m.frame_id for m in odometry} == {20} and {m.get_srcComponent() for m in odometry} == {197}
+
+
+def test_missing_camera_is_one_error_line_and_exit_2(tmp_path):
+    command = [sys.executable, "-m", "runtime.cli", "--camera", "/dev/video_vista_absent", "-o", str(tmp_path)]
+    result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2
+    errors = [line for line in result.stderr.splitlines() if "error:" in line]
+    assert errors == [
+        "vista-edge: error: camera /dev/video_vista_absent does not exist: check the cable and "
+        "`v4l2-ctl --list-devices`"
+    ]
+    assert "Traceback" not in result.stderr

@@ -1,0 +1,191 @@
+"""MAVLink output decoded by pymavlink over UDP loopback and a pty pair (serial)."""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+
+import numpy as np
+import pytest
+from live_helpers import fd_reader, flight_controller_packets, free_udp_port, make_sample, socket_reader
+from pymavlink.dialects.v20 import common as mavlink2
+
+from runtime.outputs.link import parse_endpoint
+from runtime.outputs.mavlink import GpsOrigin, MavlinkConfig, MavlinkOutput
+from vista_edge.errors import LinkError
+
+FRAME_NS = 33_333_333
+
+
+@pytest.fixture
+def udp_pair():
+    port = free_udp_port()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", port))
+    yield sock, port
+    sock.close()
+
+
+def stream(output: MavlinkOutput, count: int, period_ns: int = FRAME_NS, **kwargs) -> None:
+    start = time.monotonic_ns()
+    for seq in range(count):
+        output.submit(make_sample(seq, start + seq * period_ns, **kwargs))
+        time.sleep(period_ns * 1e-9)
+
+
+def test_odometry_over_udp_has_the_frames_ardupilot_accepts(udp_pair):
+    sock, port = udp_pair
+    output = MavlinkOutput(MavlinkConfig(parse_endpoint(f"udpout:127.0.0.1:{port}")))
+    reader = socket_reader(sock)
+    stream(output, 30)
+    reader.pump(0.3)
+    output.close()
+    odometry = reader.of_type("ODOMETRY")
+    assert len(odometry) == 30
+    assert {m.frame_id for m in odometry} == {mavlink2.MAV_FRAME_LOCAL_FRD}
+    assert {m.child_frame_id for m in odometry} == {mavlink2.MAV_FRAME_BODY_FRD}
+    assert {m.estimator_type for m in odometry} == {mavlink2.MAV_ESTIMATOR_TYPE_VIO}
+    times = np.array([m.time_usec for m in odometry])
+    assert np.all(np.diff(times) > 0)
+    np.testing.assert_allclose(np.diff(times), FRAME_NS / 1000, atol=1)
+    assert odometry[3].x == pytest.approx(0.3) and odometry[3].quality == 80
+    assert odometry[0].pose_covariance[0] == pytest.approx(0.01)
+    assert all(m.get_header().mlen == len(m.get_msgbuf()) - 12 for m in odometry)  # v2 header + checksum
+    assert all(m.get_msgbuf()[0] == 0xFD for m in reader.messages)  # MAVLink 2 magic only
+    heartbeats = reader.of_type("HEARTBEAT")
+    assert heartbeats and heartbeats[0].type == mavlink2.MAV_TYPE_ONBOARD_CONTROLLER
+    assert {m.get_srcComponent() for m in reader.messages} == {197}
+    assert output.latency.summary().count == 30
+
+
+def test_rate_is_capped_at_50_hz(udp_pair):
+    sock, port = udp_pair
+    output = MavlinkOutput(MavlinkConfig(parse_endpoint(f"udpout:127.0.0.1:{port}")))
+    reader = socket_reader(sock)
+    stream(output, 60, period_ns=10_000_000)  # a 100 Hz camera
+    reader.pump(0.2)
+    output.close()
+    times = np.array([m.time_usec for m in reader.of_type("ODOMETRY")])
+    assert 25 <= len(times) <= 31
+    assert np.min(np.diff(times)) >= 18_000
+
+
+def test_heartbeat_is_1_hz(udp_pair):
+    sock, port = udp_pair
+    output = MavlinkOutput(MavlinkConfig(parse_endpoint(f"udpout:127.0.0.1:{port}")))
+    reader = socket_reader(sock)
+    reader.pump(2.3)
+    output.close()
+    arrivals = [t for m, t in zip(reader.messages, reader.arrival_s, strict=True) if m.get_type() == "HEARTBEAT"]
+    assert len(arrivals) in (3, 4)
+    assert np.diff(arrivals) == pytest.approx(1.0, abs=0.15)
+
+
+def test_flight_controller_side_timesync_attitude_sysid_and_origin(udp_pair):
+    sock, port = udp_pair
+    origin = GpsOrigin(47.397742, 8.545594, 488.0)
+    output = MavlinkOutput(MavlinkConfig(parse_endpoint(f"udpout:127.0.0.1:{port}"), gps_origin=origin))
+    sock.settimeout(2.0)
+    _, our_address = sock.recvfrom(65535)  # our first heartbeat: the FC answers where it came from
+    reader = socket_reader(sock)
+    fc = flight_controller_packets(system=7)
+    heartbeat = fc.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 4)
+    sock.sendto(heartbeat.pack(fc), our_address)
+    sock.sendto(fc.attitude_encode(1000, 0.1, -0.2, 1.5, 0, 0, 0).pack(fc), our_address)
+    sock.sendto(fc.timesync_encode(0, 123_456).pack(fc), our_address)
+    reader.pump(1.3)
+    assert output.state.target_system == 7
+    assert output.state.attitude.roll_rad == pytest.approx(0.1) and output.state.attitude.pitch_rad == pytest.approx(
+        -0.2
+    )
+    replies = [m for m in reader.of_type("TIMESYNC") if m.ts1 == 123_456]
+    assert replies and replies[0].tc1 > 0
+    origins = reader.of_type("SET_GPS_GLOBAL_ORIGIN")
+    assert origins and origins[-1].target_system == 7 and origins[-1].latitude == 473977420
+    output.submit(make_sample(0, time.monotonic_ns()))
+    reader.pump(0.2)
+    assert reader.of_type("ODOMETRY")[-1].get_srcSystem() == 7  # we joined the vehicle's system
+    sock.sendto(fc.gps_global_origin_encode(473977420, 85455940, 488000).pack(fc), our_address)
+    reader.pump(0.3)
+    count = len(reader.of_type("SET_GPS_GLOBAL_ORIGIN"))
+    reader.pump(1.2)
+    output.close()
+    assert len(reader.of_type("SET_GPS_GLOBAL_ORIGIN")) == count  # echoed: no more requests
+
+
+def test_vision_messages_for_older_firmware(udp_pair):
+    sock, port = udp_pair
+    config = MavlinkConfig(parse_endpoint(f"udpout:127.0.0.1:{port}"), messages="vision")
+    output = MavlinkOutput(config)
+    reader = socket_reader(sock)
+    stream(output, 5)
+    reader.pump(0.3)
+    output.close()
+    positions, speeds = reader.of_type("VISION_POSITION_ESTIMATE"), reader.of_type("VISION_SPEED_ESTIMATE")
+    assert len(positions) == len(speeds) == 5 and not reader.of_type("ODOMETRY")
+    assert positions[2].x == pytest.approx(0.2) and positions[2].roll == pytest.approx(0.0)
+    assert speeds[0].x == pytest.approx(3.0) and speeds[0].y == pytest.approx(-1.5)
+
+
+def test_serial_over_a_pty_pair():
+    master, slave = os.openpty()
+    try:
+        output = MavlinkOutput(MavlinkConfig(parse_endpoint(f"{os.ttyname(slave)}:921600")))
+        reader = fd_reader(master)
+        stream(output, 10)
+        reader.pump(0.3)
+        output.close()
+    finally:
+        os.close(master)
+        os.close(slave)
+    odometry = reader.of_type("ODOMETRY")
+    assert len(odometry) == 10
+    assert [m.time_usec for m in odometry] == sorted(m.time_usec for m in odometry)
+    assert reader.of_type("HEARTBEAT")
+
+
+def test_missing_serial_port_warns_and_keeps_running(capsys):
+    output = MavlinkOutput(MavlinkConfig(parse_endpoint("/dev/ttyVISTA_absent:57600")))
+    stream(output, 3)
+    time.sleep(0.1)
+    output.close()
+    assert not output.link.is_up
+    err = capsys.readouterr().err
+    assert err.count("warning: mavlink: cannot open /dev/ttyVISTA_absent:57600") == 1
+    assert output.latency.summary().count == 0
+
+
+def test_unplugged_serial_port_is_reopened(capsys):
+    master, slave = os.openpty()
+    output = MavlinkOutput(MavlinkConfig(parse_endpoint(f"{os.ttyname(slave)}:921600")))
+    output.link._fail(output.link._transport, OSError("device disconnected"))  # what an unplug raises
+    assert not output.link.is_up
+    time.sleep(1.2)
+    reader = fd_reader(master)
+    stream(output, 3)
+    reader.pump(0.3)
+    output.close()
+    os.close(master)
+    os.close(slave)
+    assert "failed (device disconnected)" in capsys.readouterr().err
+    assert len(reader.of_type("ODOMETRY")) >= 2
+
+
+@pytest.mark.parametrize(
+    ("text", "kind"),
+    [
+        ("/dev/ttyUSB0:921600", "serial"),
+        ("/dev/ttyACM0", "serial"),
+        ("udpout:10.0.0.2:14550", "udpout"),
+        ("udpin::14550", "udpin"),
+    ],
+)
+def test_endpoint_parsing(text, kind):
+    assert parse_endpoint(text).kind == kind
+
+
+@pytest.mark.parametrize("text", ["udpout:host", "udpout:host:99999", "/dev/ttyUSB0:fast", "tcp:1.2.3.4:5760"])
+def test_bad_endpoints_are_link_errors(text):
+    with pytest.raises(LinkError, match="use /dev/ttyUSB0:921600"):
+        parse_endpoint(text)
