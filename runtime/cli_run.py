@@ -71,7 +71,7 @@ def open_source(args: argparse.Namespace) -> Any:
     raise InputError("no input given: use --images GLOB, --video FILE, --tum DIR or --euroc DIR (or a camera option)")
 
 
-def open_frontend(model: str | None) -> Any:
+def open_frontend(model: str | None, threads: int | None = None) -> Any:
     """The ONNX frontend of `model`, or the bundled tiny model with a warning."""
     from runtime.frontend import OnnxFrontend
 
@@ -82,7 +82,7 @@ def open_frontend(model: str | None) -> Any:
             file=sys.stderr,
         )
         model = str(DEFAULT_MODEL)
-    return OnnxFrontend(model)
+    return OnnxFrontend(model, threads=threads)
 
 
 def run(args: argparse.Namespace) -> int:

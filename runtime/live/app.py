@@ -92,17 +92,9 @@ def keyframe_threads() -> int:
 
 def open_live_frontend(model: str | None) -> Any:
     """The ONNX frontend with `keyframe_threads()` threads (the bundled tiny model, with a warning, by default)."""
-    from runtime.cli_run import DEFAULT_MODEL
-    from runtime.frontend import OnnxFrontend
+    from runtime.cli_run import open_frontend
 
-    if model is None:
-        print(
-            f"{PROGRAM}: warning: no --model given, using the bundled tiny random model: its poses mean nothing; "
-            "export a real checkpoint with vista-export and pass --model DIR",
-            file=sys.stderr,
-        )
-        model = str(DEFAULT_MODEL)
-    return OnnxFrontend(model, threads=keyframe_threads())
+    return open_frontend(model, threads=keyframe_threads())
 
 
 def backend_factory(args: argparse.Namespace, frontend: Any) -> Callable[[], SlamBackend]:

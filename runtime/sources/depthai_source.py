@@ -228,12 +228,7 @@ class DepthAISource:
     def __iter__(self) -> Iterator[Frame]:
         if not self._thread.is_alive() and not self._stop.is_set():
             self._thread.start()
-        while not self._stop.is_set():
-            frame = self.slot.take(timeout_s=0.5)
-            if frame is not None:
-                yield frame
-            elif self.slot.closed:
-                return
+        yield from self.slot.drain(self._stop)
 
     @property
     def dropped(self) -> int:

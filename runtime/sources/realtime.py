@@ -60,6 +60,15 @@ class LatestFrameSlot:
         with self._cond:
             return self._closed and self._frame is None
 
+    def drain(self, stop: threading.Event) -> Iterator[Frame]:
+        """Yield the newest frames until `stop` is set or the producer finished and the slot is empty."""
+        while not stop.is_set():
+            frame = self.take(timeout_s=0.5)
+            if frame is not None:
+                yield frame
+            elif self.closed:
+                return
+
 
 class RealtimeSource:
     """Wraps a recorded `FrameSource`; iterate it like a live camera (see the module docstring)."""
@@ -97,12 +106,7 @@ class RealtimeSource:
         if self._thread is None:
             self._thread = threading.Thread(target=self._replay, name="realtime-replay", daemon=True)
             self._thread.start()
-        while True:
-            frame = self.slot.take(timeout_s=0.5)
-            if frame is not None:
-                yield frame
-            elif self.slot.closed or self._stop.is_set():
-                return
+        yield from self.slot.drain(self._stop)
 
     @property
     def dropped(self) -> int:
