@@ -1,9 +1,10 @@
 """Benchmark: vista-edge's sparse LM against GTSAM 4.3 on ViSTA-style Sim(3) pose graphs.
 
     .venv/bin/python benchmarks/pgo.py                      # 100, 400, 1000, 3000 views
-    .venv/bin/python benchmarks/pgo.py --sizes 100 400 --gtsam-max 400
+    .venv/bin/python benchmarks/pgo.py --sizes 100 400 --gtsam-max 400 --repeats 5
 
-Solve time is the optimiser alone (graph construction in Python is shown apart, as build s).
+Solve time is the optimiser alone, the median of `--repeats` runs (graph construction in Python is
+shown apart, as build s); the load average of the shared machine is printed with the table.
 Both solvers get the same graph (`vista_edge.posegraph.synthetic.make_graph`: room laps with
 revisits, 3 neighbour passes per view, loop passes, per-pass scale jitter, a few outlier loops),
 the same initial poses (chained as the official code) and the same gauge (node 0 fixed; a tight
@@ -17,13 +18,17 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
+import os
 import resource
 import time
 
 import numpy as np
 
-#: vista-edge at its defaults (converged to rel. cost decrease 1e-9), and at GTSAM's default tolerance.
-VISTA_RUNS = {"vista-edge": 1e-9, "vista-edge tol 1e-5": 1e-5}
+#: vista-edge at its defaults (relative cost decrease 1e-5, GTSAM's default), and converged to 1e-9.
+VISTA_RUNS = {"vista-edge": None, "vista-edge tol 1e-9": 1e-9}
+
+#: GTSAM runs above this many views are timed once (3000 views take about a minute).
+GTSAM_REPEAT_MAX_VIEWS = 1000
 
 
 def _umeyama_ate(estimate: np.ndarray, truth: np.ndarray) -> float:
@@ -47,12 +52,12 @@ def _our_cost(graph_arrays, poses: np.ndarray) -> float:
     return float(factors.squared_norms(r, graph_arrays.weight).sum())
 
 
-def _solve_vista(synthetic, rel_cost_tol: float) -> tuple[np.ndarray, int, float, float]:
+def _solve_vista(synthetic, rel_cost_tol: float | None) -> tuple[np.ndarray, int, float, float]:
     """(poses, iterations, build s, solve s)."""
     start = time.perf_counter()
     graph = synthetic.build()
     built = time.perf_counter()
-    report = graph.optimize(rel_cost_tol=rel_cost_tol)
+    report = graph.optimize() if rel_cost_tol is None else graph.optimize(rel_cost_tol=rel_cost_tol)
     return graph.poses(), report.iterations, built - start, time.perf_counter() - built
 
 
@@ -101,18 +106,27 @@ def _solve_gtsam(synthetic) -> tuple[np.ndarray, int, float, float]:
     return np.array(poses), optimizer.iterations(), built - start, solved - built
 
 
-def run_case(solver: str, num_views: int, seed: int) -> dict:
-    """Generate the graph, solve it, score it (runs in a child process)."""
+def run_case(solver: str, num_views: int, seed: int, repeats: int) -> dict:
+    """Generate the graph, solve it `repeats` times from the same start, score it (runs in a child process).
+
+    Times are medians over the repeats (the machine is shared); peak memory is the first run's.
+    """
     from vista_edge.posegraph.synthetic import make_graph
 
     synthetic = make_graph(num_views, seed=seed)
     edges = synthetic.build().edges()
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    if solver == "gtsam":
-        poses, iterations, build_s, seconds = _solve_gtsam(synthetic)
-    else:
-        poses, iterations, build_s, seconds = _solve_vista(synthetic, VISTA_RUNS[solver])
-    peak_mb = max(0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss_before) / 1024.0
+    runs = []
+    for _ in range(repeats):
+        if solver == "gtsam":
+            runs.append(_solve_gtsam(synthetic))
+        else:
+            runs.append(_solve_vista(synthetic, VISTA_RUNS[solver]))
+        if len(runs) == 1:
+            peak_mb = max(0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss_before) / 1024.0
+    poses, iterations = runs[0][0], runs[0][1]
+    build_s = float(np.median([run[2] for run in runs]))
+    seconds = float(np.median([run[3] for run in runs]))
     first = synthetic.view_first_node
     return {
         "solver": solver,
@@ -129,9 +143,9 @@ def run_case(solver: str, num_views: int, seed: int) -> dict:
     }
 
 
-def _in_child(solver: str, num_views: int, seed: int) -> dict:
+def _in_child(solver: str, num_views: int, seed: int, repeats: int) -> dict:
     with mp.get_context("spawn").Pool(1) as pool:
-        return pool.apply(run_case, (solver, num_views, seed))
+        return pool.apply(run_case, (solver, num_views, seed, repeats))
 
 
 def main() -> None:
@@ -139,15 +153,18 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[100, 400, 1000, 3000])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--gtsam-max", type=int, default=3000, help="skip GTSAM above this many views")
+    parser.add_argument("--repeats", type=int, default=3, help="timed runs per case (median reported)")
     args = parser.parse_args()
+    print(f"<!-- load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())} -->")
     columns = ["views", "nodes", "edges", "solver", "solve s", "speed-up", "iters", "final cost", "cost / GTSAM"]
     print("| " + " | ".join([*columns, "ATE m", "peak MB", "build s"]) + " |")
     print("|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for num_views in args.sizes:
-        rows = [_in_child(solver, num_views, args.seed) for solver in VISTA_RUNS]
+        rows = [_in_child(solver, num_views, args.seed, args.repeats) for solver in VISTA_RUNS]
         ours = rows[0]
         if num_views <= args.gtsam_max:
-            rows.insert(0, _in_child("gtsam", num_views, args.seed))
+            gtsam_repeats = args.repeats if num_views <= GTSAM_REPEAT_MAX_VIEWS else 1
+            rows.insert(0, _in_child("gtsam", num_views, args.seed, gtsam_repeats))
         baseline = rows[0]
         for row in rows:
             speedup = baseline["time_s"] / row["time_s"]
@@ -158,7 +175,8 @@ def main() -> None:
                 f"| {row['peak_mb']:.0f} | {row['build_s']:.2f} |",
                 flush=True,
             )
-        print(f"<!-- {num_views} views: initial cost {ours['cost_init']:.6g} -->", flush=True)
+        load = " ".join(f"{x:.2f}" for x in os.getloadavg())
+        print(f"<!-- {num_views} views: initial cost {ours['cost_init']:.6g}; load average {load} -->", flush=True)
 
 
 if __name__ == "__main__":

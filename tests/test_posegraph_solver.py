@@ -7,7 +7,7 @@ import pytest
 
 from vista_edge.geometry import sim3
 from vista_edge.posegraph import LMParams, PoseGraph, RobustKernel, StopReason, factors
-from vista_edge.posegraph.normal_equations import HAVE_CHOLMOD
+from vista_edge.posegraph.normal_equations import HAVE_CHOLMOD, NormalEquations, resolve_solver
 from vista_edge.posegraph.synthetic import NOISE_FREE, GraphNoise, make_graph
 
 SMALL = {"neighbors": 2, "loop_every": 2, "loop_edges": 1, "loop_min_gap": 4, "loop_radius_m": 1.5, "step_m": 2.0}
@@ -77,7 +77,7 @@ def test_noisy_graph_reaches_the_dense_reference_optimum(seed):
     free = list(range(1, g.num_nodes))
     reference = dense_reference_lm(g.poses(), free, edges)
     reference_cost = float(np.sum(factors.squared_norms(factors.residuals(reference, edges), edges.weight)))
-    report = g.optimize()
+    report = g.optimize(rel_cost_tol=1e-12)  # to the last digits (the default stops at GTSAM's 1e-5)
     assert report.cost_after <= report.cost_before
     assert abs(report.cost_after - reference_cost) <= 1e-8 * reference_cost
     assert abs(g.cost() - report.cost_after) <= 1e-12 * reference_cost
@@ -95,7 +95,7 @@ def test_partial_window_matches_the_dense_reference_with_the_same_fixed_nodes():
     active = np.isin(edges.a, free) | np.isin(edges.b, free)
     reference = dense_reference_lm(g.poses(), free, edges.subset(active))
     before = g.poses()
-    g.optimize(free=free)
+    g.optimize(free=free, rel_cost_tol=1e-12)
     fixed = np.setdiff1d(np.arange(g.num_nodes), free)
     np.testing.assert_array_equal(g.poses()[fixed], before[fixed])
     np.testing.assert_allclose(g.poses(), reference, atol=1e-5)
@@ -122,7 +122,7 @@ def test_window_selects_recent_views_and_loop_views():
 def test_never_returns_a_costlier_solution():
     synthetic = make_graph(30, seed=7)
     g = synthetic.build()
-    g.optimize()
+    g.optimize(rel_cost_tol=1e-12)
     at_optimum = g.poses()
     for max_iters in (1, 3):
         report = g.optimize(max_iters=max_iters)
@@ -189,3 +189,39 @@ def test_realtime_preset_and_report_fields():
     assert report.cost_after < report.cost_before
     assert report.time_s > 0 and report.factorizations >= 1
     assert report.num_edges == g.num_edges and report.num_free_nodes == g.num_nodes - 1
+
+
+@pytest.mark.parametrize("linear_solver", ["auto", "splu"])
+@pytest.mark.parametrize("first_view", [None, 18])
+def test_eliminating_pass_nodes_solves_the_same_normal_equations(linear_solver, first_view):
+    """The Schur-condensed solve equals a dense solve of the full damped H (all free, and a window)."""
+    synthetic = make_graph(30, seed=13)
+    g = synthetic.build()
+    edges = g.edges()
+    free = np.arange(1, g.num_nodes) if first_view is None else np.array(g.window(first_view=first_view))
+    index = np.full(g.num_nodes, -1)
+    index[free] = np.arange(len(free))
+    active = (index[edges.a] >= 0) | (index[edges.b] >= 0)
+    edges = edges.subset(active)
+    _, jacobian_b = factors.residuals_and_jacobians(g.poses(), edges)
+    blocks = np.swapaxes(jacobian_b, 1, 2) @ (edges.weight[:, :, None] * jacobian_b)
+    dense = np.zeros((7 * len(free), 7 * len(free)))
+    for a, b, M in zip(index[edges.a], index[edges.b], blocks, strict=True):
+        for row, col, sign in ((a, a, 1), (b, b, 1), (a, b, -1), (b, a, -1)):
+            if row >= 0 and col >= 0:
+                dense[7 * row : 7 * row + 7, 7 * col : 7 * col + 7] += sign * M
+    rng = np.random.default_rng(0)
+    damping = 1e-3 * np.diag(dense) + 1e-9
+    rhs = rng.standard_normal(len(dense))
+    expected = np.linalg.solve(dense + np.diag(damping), rhs)
+    solver = resolve_solver(linear_solver)
+    for eliminate in (True, False):
+        system = NormalEquations(index[edges.a], index[edges.b], len(free), solver, eliminate=eliminate)
+        assembled = system.blocks(blocks)
+        np.testing.assert_allclose(system.diagonal(assembled), np.diag(dense), rtol=1e-12, atol=1e-12)
+        system.factorize(assembled, damping)
+        np.testing.assert_allclose(system.solve(rhs), expected, rtol=1e-7, atol=1e-9 * np.abs(expected).max())
+        if eliminate:
+            assert system.num_core < 0.35 * len(free)
+        else:
+            assert system.num_core == len(free)

@@ -63,7 +63,25 @@ def so3_jacobian_inverse_coefficient(theta: np.ndarray) -> np.ndarray:
     return np.where(small, series, 1.0 / (t * t) - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t)))
 
 
+#: Arguments |z| below this get their own, shorter W series (most residuals of a converging graph).
+_TINY_SIM = 0.1
+
+
 def sim3_w_coefficients(theta: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, C) of W(φ, σ) = ∫₀¹ e^{σs} R(sφ) ds; batches mixing tiny and larger |z| are split in two,
+    so that the tiny ones need not run the series to the length the largest argument needs."""
+    theta, sigma = np.broadcast_arrays(np.asarray(theta, dtype=float), np.asarray(sigma, dtype=float))
+    tiny = theta * theta + sigma * sigma < _TINY_SIM * _TINY_SIM
+    if tiny.all() or not tiny.any():
+        return _sim3_w_coefficients(theta, sigma)
+    out = tuple(np.empty(theta.shape) for _ in range(3))
+    for part in (tiny, ~tiny):
+        for target, values in zip(out, _sim3_w_coefficients(theta[part], sigma[part]), strict=True):
+            target[part] = values
+    return out
+
+
+def _sim3_w_coefficients(theta: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(A, B, C) of W(φ, σ) = A·I + B·Ω + C·Ω² = ∫₀¹ e^{σs} R(sφ) ds (Sophus `calcW`).
 
     With z = σ + iθ: A = (e^σ - 1)/σ, B = Im φ₁(z)/θ, C = (A - Re φ₁(z))/θ², φ₁(z) = (e^z - 1)/z.

@@ -162,38 +162,56 @@ def left_jacobian_inverse(xi: np.ndarray) -> np.ndarray:
     return np.linalg.inv(left_jacobian(xi))
 
 
-def _bernoulli_split(xi: np.ndarray) -> tuple[np.ndarray, tuple[float, ...]]:
-    """Which tangents the Bernoulli series serves, and the even coefficients it needs.
+def _bernoulli_orders(xi: np.ndarray) -> np.ndarray:
+    """Per tangent (E, 7): how many even Bernoulli terms its series needs (0 = use the exact inverse).
 
     b = 2‖ξ‖₁ bounds ‖ad ξ‖∞ (every row of ad holds each component at most twice); the series is
-    used where b ≤ 1. The truncation after order 2k is about 2·(b/2π)^(2k); the smallest k putting
-    it below 1e-16 for the largest served bound is used.
+    used where b ≤ 1. The truncation after order 2k is about 2·(b/2π)^(2k); each tangent gets the
+    smallest k putting it below 1e-16 (a pose graph near its optimum needs k ≈ 3-5, not 10).
     """
     bound = 2.0 * np.abs(xi).sum(axis=-1)
-    small = bound <= _BERNOULLI_RADIUS
-    radius = float(np.max(bound, initial=0.0, where=small))
-    ratio = max(radius / (2.0 * np.pi), 1e-300)
-    order = int(np.clip(np.ceil(np.log(5e-17) / (2.0 * np.log(ratio))), 1, len(_BERNOULLI_EVEN) - 1))
-    return small, _BERNOULLI_EVEN[: order + 1]
+    ratio = np.maximum(bound / (2.0 * np.pi), 1e-300)
+    order = np.clip(np.ceil(np.log(5e-17) / (2.0 * np.log(ratio))), 1, len(_BERNOULLI_EVEN) - 1).astype(np.int64)
+    return np.where(bound <= _BERNOULLI_RADIUS, order, 0)
+
+
+def _by_order(evaluate, xi: np.ndarray, *extra: np.ndarray) -> np.ndarray:
+    """evaluate(order, xi, *extra) on each group of tangents (rows) sharing a series order, reassembled."""
+    order = _bernoulli_orders(xi)
+    orders = np.unique(order).tolist()
+    if len(orders) == 1:
+        return evaluate(orders[0], xi, *extra)
+    out = None
+    for k in orders:
+        rows = np.flatnonzero(order == k)
+        part = evaluate(k, xi[rows], *(x[rows] for x in extra))
+        if out is None:
+            out = np.empty((len(xi), *part.shape[1:]))
+        out[rows] = part
+    return out
 
 
 def right_jacobian_inverse(xi: np.ndarray) -> np.ndarray:
     """Jr(ξ)⁻¹ = Σ Bₙ/n! (-ad ξ)ⁿ: d Log(Exp(ξ)·Exp(δ))/dδ at δ = 0 (the pose-graph residual Jacobian).
 
-    Where 2‖ξ‖₁ ≤ 1 the Bernoulli series (even part by Horner in ad², truncation < 1e-16) is
-    used, as cheap as a few 7x7 products; elsewhere the exact inverse of φ₁(-ad ξ).
+    Where 2‖ξ‖₁ ≤ 1 the Bernoulli series (even part by Horner in ad², truncation < 1e-16, order
+    chosen per tangent) is used, as cheap as a few 7x7 products; elsewhere the exact inverse of φ₁(-ad ξ).
     """
     xi = np.asarray(xi, dtype=float)
+    flat = xi.reshape(-1, DOF)
+    return _by_order(_jr_inverse_of_order, flat).reshape(*xi.shape[:-1], DOF, DOF)
+
+
+def _jr_inverse_of_order(order: int, xi: np.ndarray) -> np.ndarray:
+    if order == 0:
+        return np.linalg.inv(right_jacobian(xi))
     A = ad(xi)
-    small, coefficients = _bernoulli_split(xi)
     A2 = A @ A
+    coefficients = _BERNOULLI_EVEN[: order + 1]
     even = np.eye(7) * coefficients[-1]
     for coefficient in coefficients[-2::-1]:
         even = np.eye(7) * coefficient + A2 @ even
-    out = even + 0.5 * A
-    if not np.all(small):
-        out[~small] = np.linalg.inv(right_jacobian(xi[~small]))
-    return out
+    return even + 0.5 * A
 
 
 def _ad_transpose_apply(rho: np.ndarray, phi: np.ndarray, sigma: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -219,7 +237,13 @@ def right_jacobian_inverse_transpose_apply(xi: np.ndarray, v: np.ndarray) -> np.
     """
     xi = np.asarray(xi, dtype=float).reshape(-1, 7)
     v = np.asarray(v, dtype=float).reshape(-1, 7)
-    small, even = _bernoulli_split(xi)
+    return _by_order(_jr_inverse_transpose_apply_of_order, xi, v)
+
+
+def _jr_inverse_transpose_apply_of_order(order: int, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
+    if order == 0:
+        return np.linalg.solve(np.swapaxes(right_jacobian(xi), -1, -2), v[..., None])[..., 0]
+    even = _BERNOULLI_EVEN[: order + 1]
     coefficients = [0.0] * (2 * len(even) - 1)
     coefficients[::2] = even
     coefficients[1] = 0.5
@@ -228,10 +252,7 @@ def right_jacobian_inverse_transpose_apply(xi: np.ndarray, v: np.ndarray) -> np.
     out = coefficients[-1] * v_rows
     for coefficient in coefficients[-2::-1]:
         out = coefficient * v_rows + _ad_transpose_apply(rho, phi, sigma, out)
-    out = out.T.copy()
-    if not np.all(small):
-        out[~small] = np.linalg.solve(np.swapaxes(right_jacobian(xi[~small]), -1, -2), v[~small, :, None])[..., 0]
-    return out
+    return out.T.copy()
 
 
 def adjoint_transpose_apply(T: np.ndarray, y: np.ndarray) -> np.ndarray:

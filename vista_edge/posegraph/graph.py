@@ -69,7 +69,7 @@ class PoseGraph:
             a = validation.node_id("a", a, len(self._poses))
             b = validation.node_id("b", b, len(self._poses))
             s = validation.positive("scale", scale)
-            measurement = sim3.from_rotation_translation_scale(np.eye(3), np.zeros(3), s)
+            measurement = np.diag([s, s, s, 1.0])
             return self._add_edge(a, b, measurement, SCALE_EDGE_POSE_WEIGHT, validation.positive("conf", conf), False)
 
     def _add_edge(

@@ -39,7 +39,11 @@ class LMParams:
     """Levenberg–Marquardt settings; every default is what `PoseGraph.optimize` uses."""
 
     max_iters: int = 50  # iteration cap (accepted or not)
-    rel_cost_tol: float = 1e-9  # stop when (F_old - F_new)/F_old falls below this
+    # Stop when (F_old - F_new)/F_new, or during chord steps the decrease still to come at their
+    # measured linear rate (relative to F_new), falls below this: GTSAM's default. Near the
+    # optimum LM gains digits fast, so 1e-5 already lands within ~1e-6 of the optimal cost; pass
+    # 1e-9 or less to converge to the last digits (the tests do).
+    rel_cost_tol: float = 1e-5
     step_tol: float = 1e-12  # stop when max |δ| falls below this (rad / log-scale / world units)
     grad_tol: float = 1e-14  # stop when max |g| / max(F, 1) falls below this
     lambda_init: float = 1e-5  # initial damping, relative to diag(H)
@@ -68,7 +72,7 @@ class LMParams:
     @classmethod
     def realtime(cls) -> LMParams:
         """Preset for windowed optimisation while tracking: looser tolerances, at most 10 iterations."""
-        return cls(max_iters=10, rel_cost_tol=1e-6, step_tol=1e-8)
+        return cls(max_iters=10, rel_cost_tol=1e-4, step_tol=1e-8)
 
 
 @dataclass(frozen=True)
@@ -103,21 +107,35 @@ class _Iterate:
 
 
 class _Linearization:
-    """Gradient (always) and normal-matrix blocks (only when a factorisation needs them) at one iterate."""
+    """Gradient (always) and normal-matrix blocks (only when a factorisation needs them) at one iterate.
 
-    def __init__(self, system: NormalEquations, at: _Iterate, edges: factors.EdgeSet, kernel: RobustKernel) -> None:
+    With `with_blocks` the Jacobians are formed at once and give g as Jᵀ(w∘r); otherwise (chord
+    steps) g comes from the matrix-free product, and the blocks only if later asked for.
+    """
+
+    def __init__(
+        self, system: NormalEquations, at: _Iterate, edges: factors.EdgeSet, kernel: RobustKernel, with_blocks: bool
+    ) -> None:
         irls = np.where(edges.loop, kernel.weight(at.s), 1.0)
         self._system, self._r = system, at.r
         self._weight = irls[:, None] * edges.weight
         self._b_inv = at.inverses[edges.b]
-        self.g = system.gradient(factors.gradients_b(at.r, self._weight * at.r, self._b_inv))
-        self._blocks: np.ndarray | None = None
-
-    def blocks(self) -> np.ndarray:
-        if self._blocks is None:
+        self._blocks = None
+        if with_blocks:
             jacobian_b = factors.jacobians_b(self._r, self._b_inv)
-            weighted = self._weight[:, :, None] * jacobian_b
-            self._blocks = self._system.blocks(np.swapaxes(jacobian_b, 1, 2) @ weighted)
+            edge_gradients = np.einsum("eji,ej->ei", jacobian_b, self._weight * at.r)
+            self._assemble(jacobian_b)
+        else:
+            edge_gradients = factors.gradients_b(at.r, self._weight * at.r, self._b_inv)
+        self.g = system.gradient(edge_gradients)
+
+    def _assemble(self, jacobian_b: np.ndarray) -> None:
+        weighted = self._weight[:, :, None] * jacobian_b
+        self._blocks = self._system.blocks(np.swapaxes(jacobian_b, 1, 2) @ weighted)
+
+    def blocks(self):
+        if self._blocks is None:
+            self._assemble(factors.jacobians_b(self._r, self._b_inv))
         return self._blocks
 
 
@@ -159,10 +177,10 @@ def levenberg_marquardt(
         free_index[edges.a], free_index[edges.b], len(free_ids), resolve_solver(params.linear_solver)
     )
     lam, nu = params.lambda_init, 2.0
-    need_factor, last_decrease, scaling = True, np.inf, None
+    need_factor, last_decrease, scaling, chord_before = True, np.inf, None, False
     while counts["iterations"] < params.max_iters:
         counts["iterations"] += 1
-        lin = _Linearization(system, current, edges, kernel)
+        lin = _Linearization(system, current, edges, kernel, with_blocks=need_factor)
         if np.max(np.abs(lin.g)) <= params.grad_tol * max(cost, 1.0):
             return poses, report(StopReason.CONVERGED_GRADIENT)
         while True:
@@ -198,12 +216,17 @@ def levenberg_marquardt(
                         nu = 2.0
                         # After a large step the old matrix no longer models the cost: refactor.
                         need_factor = float(np.max(np.abs(delta))) > params.chord_max_step
+                        remaining = decrease
                     else:
                         # Chord step with the factor of an earlier iterate: refactor once it stops paying.
                         need_factor = decrease > params.chord_rate * last_decrease
-                    last_decrease = decrease
+                        # Successive chord steps converge linearly at rate q = decrease / last decrease:
+                        # what is still to gain is about decrease·q/(1-q), what the tolerance is about.
+                        rate = decrease / last_decrease
+                        remaining = decrease * rate / (1.0 - rate) if chord_before and rate < 1.0 else decrease
+                    last_decrease, chord_before = decrease, not fresh
                     poses, cost, current = candidate, new_cost, trial
-                    if decrease <= params.rel_cost_tol * new_cost:
+                    if min(decrease, remaining) <= params.rel_cost_tol * new_cost:
                         return poses, report(StopReason.CONVERGED_COST)
                     break
             if fresh:

@@ -1,19 +1,25 @@
-"""Sparse Gauss–Newton normal equations H δ = -g over the free nodes, and their Cholesky solve.
+"""Sparse Gauss–Newton normal equations H δ = -g over the free nodes, and their solve.
 
-The block pattern (one 7x7 block per free node and per edge between free nodes) is fixed for a
-problem, so it is sorted once; each iteration only sums the per-edge blocks into it (`reduceat`).
-CHOLMOD (scikit-sparse, optional extra `cholmod`) reuses one symbolic analysis across iterations;
-without it SciPy's SuperLU factorises the symmetric matrix with a minimum-degree ordering.
+The pass nodes (two edges each) are eliminated exactly by their Schur complement before
+factorising (see `elimination`): at 3000 views only the ~15 % "core" unknowns reach the sparse
+Cholesky. All index maps are built once per problem; each iteration sums the per-edge 7x7
+blocks with sparse ±1 scatter matrices, condenses the small dense groups in one batch, and
+gathers the core blocks straight into CSC storage. CHOLMOD (scikit-sparse, optional extra
+`cholmod`) reuses one symbolic analysis across iterations; without it SciPy's SuperLU
+factorises the core with a minimum-degree ordering.
 """
 
 from __future__ import annotations
 
 import ctypes
 import ctypes.util
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+
+from vista_edge.posegraph.elimination import BLOCK, CORE_SLOTS, plan_elimination
 
 try:  # optional: supernodal Cholesky, several times faster on large graphs
     from sksparse.cholmod import CholmodError, analyze
@@ -22,10 +28,8 @@ try:  # optional: supernodal Cholesky, several times faster on large graphs
 except ImportError:  # pragma: no cover - depends on the installation
     HAVE_CHOLMOD = False
 
-BLOCK = 7
-
-#: From this many unknowns METIS orders better than AMD (3000 views: 2x faster factorisation).
-METIS_MIN_UNKNOWNS = 20_000
+#: From this many core unknowns METIS orders better than AMD (1000 views: 12 % less fill).
+METIS_MIN_UNKNOWNS = 5_000
 
 #: Below this many unknowns CHOLMOD's BLAS runs single-threaded: its threads only spin on small
 #: supernodes, and a robot's few cores are busy tracking (measured: solves 2 ms -> 40 ms with threads).
@@ -53,6 +57,23 @@ class SingularSystemError(Exception):
     """The damped normal matrix could not be factorised; the caller raises the damping."""
 
 
+@dataclass(frozen=True)
+class Assembled:
+    """Undamped H at one iterate: the groups' rows [H_PP, H_PC], the core blocks and diag(H)."""
+
+    elements: tuple[np.ndarray, ...]  # per group its rows [H_PP, H_PC] (G, 7m, 7(m+2))
+    core_blocks: np.ndarray  # (core blocks, 7, 7) without the groups' Schur complements
+    diagonal: np.ndarray  # (num_free·7,)
+
+
+@dataclass(frozen=True)
+class _Condensed:
+    """A factorised group: H_PP⁻¹ (G, 7m, 7m) and the coupling H_PC (G, 7m, 14)."""
+
+    inverse: np.ndarray
+    coupling: np.ndarray
+
+
 class NormalEquations:
     """H = Σ_e ±Mₑ on blocks (a,a), (b,b), (a,b), (b,a); g = Σ_e ±gₑ on a and b.
 
@@ -60,69 +81,97 @@ class NormalEquations:
     ∂r/∂δ_a = -∂r/∂δ_b the diagonal blocks get +M and the off-diagonal ones -M.
     """
 
-    def __init__(self, free_a: np.ndarray, free_b: np.ndarray, num_free: int, solver: str) -> None:
+    def __init__(
+        self, free_a: np.ndarray, free_b: np.ndarray, num_free: int, solver: str, eliminate: bool = True
+    ) -> None:
         self.num_free = num_free
         self._free_a, self._free_b = free_a, free_b
-        edge_ids, rows, cols, signs = [], [], [], []
-        for row_of, col_of, sign in (
-            (free_a, free_a, 1.0),
-            (free_b, free_b, 1.0),
-            (free_a, free_b, -1.0),
-            (free_b, free_a, -1.0),
-        ):
-            valid = np.flatnonzero((row_of >= 0) & (col_of >= 0))
-            edge_ids.append(valid)
-            rows.append(row_of[valid])
-            cols.append(col_of[valid])
-            signs.append(np.full(len(valid), sign))
-        edge_ids_all = np.concatenate(edge_ids)
-        keys = np.concatenate(rows).astype(np.int64) * num_free + np.concatenate(cols)
-        order = np.argsort(keys, kind="stable")
-        sorted_keys = keys[order]
-        starts = np.flatnonzero(np.r_[True, sorted_keys[1:] != sorted_keys[:-1]])
-        block_keys = sorted_keys[starts]
-        self._contribution_edge = edge_ids_all[order]
-        self._contribution_sign = np.concatenate(signs)[order]
-        self._starts = starts
-        block_rows = block_keys // num_free
-        self._indices = (block_keys % num_free).astype(np.int32)
-        self._indptr = np.r_[0, np.cumsum(np.bincount(block_rows, minlength=num_free))].astype(np.int32)
-        self._diagonal_blocks = np.flatnonzero(block_rows == self._indices)
+        self._plan = plan_elimination(free_a, free_b, num_free, eliminate)
         self._solver = solver
+        nc = self._plan.num_core
+        n = nc * BLOCK
+        nb = len(self._plan.core_indices)
+        # CSC storage of the core matrix and where each entry sits in the flat block data.
+        position = sp.bsr_matrix(
+            (
+                np.arange(1, nb * BLOCK * BLOCK + 1, dtype=float).reshape(nb, BLOCK, BLOCK),
+                self._plan.core_indices,
+                self._plan.core_indptr,
+            ),
+            shape=(n, n),
+        ).tocsc()
+        position.sort_indices()
+        self._csc_gather = position.data.astype(np.int64) - 1
+        self._csc_indices, self._csc_indptr = position.indices, position.indptr
         self._symbolic = None
         self._factor = None
+        self._condensed: list[_Condensed] = []
 
-    def blocks(self, edge_blocks: np.ndarray) -> np.ndarray:
-        """Block data of H (nblocks, 7, 7) from the per-edge Mₑ = J_bᵀ W J_b (E, 7, 7)."""
-        contributions = edge_blocks[self._contribution_edge] * self._contribution_sign[:, None, None]
-        return np.add.reduceat(contributions, self._starts, axis=0)
+    @property
+    def num_core(self) -> int:
+        """Unknown nodes left for the sparse factorisation after elimination."""
+        return self._plan.num_core
+
+    def blocks(self, edge_blocks: np.ndarray) -> Assembled:
+        """H from the per-edge Mₑ = J_bᵀ W J_b (E, 7, 7)."""
+        flat = edge_blocks.reshape(len(edge_blocks), BLOCK * BLOCK)
+        elements = []
+        for group in self._plan.groups:
+            slots = group.m + CORE_SLOTS
+            K = (group.edge_scatter @ flat).reshape(len(group), group.m, slots, BLOCK, BLOCK)
+            elements.append(K.transpose(0, 1, 3, 2, 4).reshape(len(group), group.m * BLOCK, slots * BLOCK))
+        core = (self._plan.core_edge_scatter @ flat).reshape(-1, BLOCK, BLOCK)
+        lanes = np.arange(BLOCK)
+        edge_diagonal = edge_blocks[:, lanes, lanes]
+        return Assembled(tuple(elements), core, self._scatter_nodes(edge_diagonal, edge_diagonal))
+
+    def _scatter_nodes(self, on_a: np.ndarray, on_b: np.ndarray) -> np.ndarray:
+        """Σ over edges of per-edge 7-vectors onto their free endpoints (num_free·7,)."""
+        n = self.num_free * BLOCK
+        out = np.zeros(n)
+        lanes = np.arange(BLOCK)
+        for index, values in ((self._free_a, on_a), (self._free_b, on_b)):
+            valid = index >= 0
+            flat = (index[valid, None] * BLOCK + lanes).reshape(-1)
+            out += np.bincount(flat, weights=values[valid].reshape(-1), minlength=n)
+        return out
 
     def gradient(self, edge_gradients: np.ndarray) -> np.ndarray:
         """g (num_free·7,) from the per-edge gₑ = J_bᵀ W r (E, 7): +gₑ on b, -gₑ on a."""
-        n = self.num_free * BLOCK
-        g = np.zeros(n)
-        lanes = np.arange(BLOCK)
-        for index, sign in ((self._free_b, 1.0), (self._free_a, -1.0)):
-            valid = index >= 0
-            flat = (index[valid, None] * BLOCK + lanes).reshape(-1)
-            g += sign * np.bincount(flat, weights=edge_gradients[valid].reshape(-1), minlength=n)
-        return g
+        return self._scatter_nodes(-edge_gradients, edge_gradients)
 
-    def diagonal(self, blocks: np.ndarray) -> np.ndarray:
+    def diagonal(self, assembled: Assembled) -> np.ndarray:
         """diag(H) in free-node order (num_free·7,)."""
-        diag_blocks = np.zeros((self.num_free, BLOCK, BLOCK))
-        diag_blocks[self._indices[self._diagonal_blocks]] = blocks[self._diagonal_blocks]
-        return np.diagonal(diag_blocks, axis1=1, axis2=2).reshape(-1)
+        return assembled.diagonal
 
-    def factorize(self, blocks: np.ndarray, damping: np.ndarray) -> None:
+    def factorize(self, assembled: Assembled, damping: np.ndarray) -> None:
         """Factorise H + diag(damping); raises SingularSystemError when not positive definite."""
-        damped = blocks.copy()
-        diag_rows = self._indices[self._diagonal_blocks]
-        idx = np.arange(BLOCK)
-        damped[self._diagonal_blocks[:, None], idx, idx] += damping.reshape(-1, BLOCK)[diag_rows]
-        n = self.num_free * BLOCK
-        H = sp.bsr_matrix((damped, self._indices, self._indptr), shape=(n, n)).tocsc()
+        plan = self._plan
+        damping = damping.reshape(-1, BLOCK)
+        lanes = np.arange(BLOCK)
+        core = assembled.core_blocks.copy()
+        core[plan.core_diagonal_blocks[:, None], lanes, lanes] += damping[plan.core_nodes]
+        core = core.reshape(len(core), BLOCK * BLOCK)
+        self._condensed = []
+        for group, K in zip(plan.groups, assembled.elements, strict=True):
+            p = group.m * BLOCK
+            A = K[:, :, :p] + _batched_diag(damping[group.nodes].reshape(len(group), p))
+            try:
+                np.linalg.cholesky(A)  # positive definiteness check (H_PP⁻¹ below)
+            except np.linalg.LinAlgError as error:
+                raise SingularSystemError(str(error)) from error
+            inverse = np.linalg.inv(A)
+            coupling = np.ascontiguousarray(K[:, :, p:])
+            schur = -(np.swapaxes(coupling, 1, 2) @ (inverse @ coupling))
+            schur = schur.reshape(len(group), CORE_SLOTS, BLOCK, CORE_SLOTS, BLOCK).transpose(0, 1, 3, 2, 4)
+            core += group.schur_to_core @ schur.reshape(-1, BLOCK * BLOCK)
+            self._condensed.append(_Condensed(inverse, coupling))
         self._factor = None
+        n = plan.num_core * BLOCK
+        if n == 0:
+            self._factor = lambda rhs: rhs
+            return
+        H = sp.csc_matrix((core.reshape(-1)[self._csc_gather], self._csc_indices, self._csc_indptr), shape=(n, n))
         if self._solver == "cholmod":
             _blas_threads(2 if n >= THREADED_FACTOR_MIN_UNKNOWNS else 1)
             try:
@@ -142,10 +191,43 @@ class NormalEquations:
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """x with (H + diag(damping)) x = rhs for the last factorised matrix (possibly of an earlier iterate)."""
-        x = self._factor(rhs)
-        if not np.all(np.isfinite(x)):
+        plan = self._plan
+        b = rhs.reshape(-1, BLOCK)
+        core_rhs = b[plan.core_nodes].reshape(-1).copy()
+        local_rhs = []
+        for group, condensed in zip(plan.groups, self._condensed, strict=True):
+            b_local = b[group.nodes].reshape(len(group), -1)
+            local_rhs.append(b_local)
+            y = _matvec(condensed.inverse, b_local)
+            pushed = _matvec(np.swapaxes(condensed.coupling, 1, 2), y).reshape(-1, BLOCK)
+            core_ids = group.core.reshape(-1)
+            valid = core_ids >= 0
+            flat = (core_ids[valid, None] * BLOCK + np.arange(BLOCK)).reshape(-1)
+            core_rhs -= np.bincount(flat, weights=pushed[valid].reshape(-1), minlength=len(core_rhs))
+        x_core = self._factor(core_rhs)
+        if not np.all(np.isfinite(x_core)):
             raise SingularSystemError("non-finite step")
-        return x
+        x = np.empty_like(b)
+        x[plan.core_nodes] = x_core.reshape(-1, BLOCK)
+        padded = np.vstack([x_core.reshape(-1, BLOCK), np.zeros((1, BLOCK))])  # index -1 = no neighbour
+        for group, condensed, b_local in zip(plan.groups, self._condensed, local_rhs, strict=True):
+            neighbours = padded[group.core].reshape(len(group), -1)
+            x_local = _matvec(condensed.inverse, b_local - _matvec(condensed.coupling, neighbours))
+            x[group.nodes] = x_local.reshape(len(group), group.m, BLOCK)
+        return x.reshape(-1)
+
+
+def _batched_diag(values: np.ndarray) -> np.ndarray:
+    """(G, k) -> (G, k, k) diagonal matrices."""
+    out = np.zeros((*values.shape, values.shape[-1]))
+    lanes = np.arange(values.shape[-1])
+    out[:, lanes, lanes] = values
+    return out
+
+
+def _matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Batched M v: (G, i, j) x (G, j) -> (G, i)."""
+    return (M @ v[..., None])[..., 0]
 
 
 def _analyze(H: sp.csc_matrix):

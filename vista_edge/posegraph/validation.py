@@ -11,38 +11,57 @@ ORTHONORMAL_TOL = 1e-5
 
 
 def _matrix4(name: str, value: object) -> np.ndarray:
+    """A float copy of a finite 4x4 with last row [0, 0, 0, 1] (scalar checks only: this runs per node)."""
     try:
         M = np.array(value, dtype=float)
     except (TypeError, ValueError):
         raise GraphError(f"{name} must be a 4x4 numeric matrix, got {type(value).__name__}") from None
     if M.shape != (4, 4):
         raise GraphError(f"{name} must be a 4x4 matrix, got shape {M.shape}")
-    if not np.all(np.isfinite(M)):
+    if not np.isfinite(M.sum()):
         raise GraphError(f"{name} contains NaN or inf: pass a finite matrix")
-    if not np.allclose(M[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9):
-        raise GraphError(f"{name} must have last row [0, 0, 0, 1], got {M[3].tolist()}")
+    x, y, z, w = M[3].tolist()
+    if abs(x) + abs(y) + abs(z) + abs(w - 1.0) > 1e-9:
+        raise GraphError(f"{name} must have last row [0, 0, 0, 1], got {[x, y, z, w]}")
     return M
 
 
-def similarity(name: str, value: object) -> np.ndarray:
-    """A 4x4 [[sR, t], [0, 1]] with s > 0 and R a rotation."""
-    M = _matrix4(name, value)
-    sR = M[:3, :3]
-    det = np.linalg.det(sR)
+def _checked_scale(name: str, M: np.ndarray) -> float:
+    """s of M = [[sR, t], [0, 1]], after checking s > 0 and R a rotation: (sR)ᵀ(sR) = s²I, det(sR) > 0.
+
+    Plain float arithmetic on the nine entries: NumPy calls on 3x3 blocks cost more than the math.
+    """
+    (a, b, c), (d, e, f), (g, h, i) = M[:3, :3].tolist()
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
     if not det > 0:
         raise GraphError(
             f"{name} has det(sR) = {det:.3g} <= 0: pass a proper similarity (positive scale, no reflection)"
         )
     s2 = det ** (2.0 / 3.0)
-    if not np.allclose(sR.T @ sR / s2, np.eye(3), atol=ORTHONORMAL_TOL):
+    off_orthonormal = max(
+        abs(a * a + d * d + g * g - s2),
+        abs(b * b + e * e + h * h - s2),
+        abs(c * c + f * f + i * i - s2),
+        abs(a * b + d * e + g * h),
+        abs(a * c + d * f + g * i),
+        abs(b * c + e * f + h * i),
+    )
+    if off_orthonormal > ORTHONORMAL_TOL * s2:
         raise GraphError(f"{name} top-left block is not s·R with R orthonormal: re-orthonormalise it (e.g. via SVD)")
+    return s2**0.5
+
+
+def similarity(name: str, value: object) -> np.ndarray:
+    """A 4x4 [[sR, t], [0, 1]] with s > 0 and R a rotation."""
+    M = _matrix4(name, value)
+    _checked_scale(name, M)
     return M
 
 
 def rigid(name: str, value: object) -> np.ndarray:
     """A 4x4 SE(3) transform [[R, t], [0, 1]]."""
-    M = similarity(name, value)
-    s = np.cbrt(np.linalg.det(M[:3, :3]))
+    M = _matrix4(name, value)
+    s = _checked_scale(name, M)
     if abs(s - 1.0) > ORTHONORMAL_TOL:
         raise GraphError(f"{name} must be rigid (scale 1), got scale {s:.6g}: use add_scale_edge for scale")
     return M
@@ -54,7 +73,7 @@ def positive(name: str, value: object) -> float:
         x = float(value)  # type: ignore[arg-type]
     except (TypeError, ValueError):
         raise GraphError(f"{name} must be a number, got {type(value).__name__}") from None
-    if not (np.isfinite(x) and x > 0):
+    if not (x > 0 and x < np.inf):
         raise GraphError(f"{name} = {x} must be finite and > 0")
     return x
 
