@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from vista_edge.frontend import EncodedView, PairResult
+from vista_edge.intrinsics import estimate_shared_intrinsics
 from vista_edge.mapping import depth_scale, split_sim3
 from vista_edge.slam import Slam
 
@@ -184,3 +185,51 @@ def test_flow_stride_reruns_the_sequence_in_stride_mode() -> None:
     assert run_.restarted_in_stride and slam.config.keyframe_detection == "stride"
     assert [slam.keyframe(v).frame_index for v in range(slam.keyframe_count)] == [1, 4, 7]
     assert slam.stats().frames == 10
+
+
+class VaryingFrontend(ExactFrontend):
+    """Each pass has its own focal length and confidence level, so best nodes change as views gain nodes."""
+
+    def __init__(self, count: int) -> None:
+        super().__init__(count)
+        self.passes: dict[tuple[int, int], PairResult] = {}
+
+    def associate(self, view_i: IndexView, view_j: IndexView, *, min_pose_conf: float | None = None) -> PairResult:
+        pair = super().associate(view_i, view_j, min_pose_conf=min_pose_conf)
+        i, j = view_i.index, view_j.index
+        focal = 1.0 + 0.05 * ((3 * i + j) % 7)
+        level = 1.0 + 0.1 * ((5 * i + 2 * j) % 11)
+        pts = pair.pts3d_i * np.array([focal, focal, 1.0], np.float32)
+        poses = (pair.pose_ij, pair.conf_ij, pair.pose_ji, pair.conf_ji)
+        varied = PairResult(*poses, pts, self.conf * level, pts, self.conf)
+        self.passes[(i, j)] = varied
+        return varied
+
+
+def test_best_node_K_is_its_pass_K_and_superseded_best_nodes_are_never_estimated(monkeypatch) -> None:
+    import vista_edge.slam as slam_module
+
+    estimates: list[int] = []
+
+    def counting(*maps: np.ndarray) -> np.ndarray:
+        estimates.append(1)
+        return estimate_shared_intrinsics(*maps)
+
+    monkeypatch.setattr(slam_module, "estimate_shared_intrinsics", counting)
+    count = 14
+    frontend = VaryingFrontend(count)
+    slam = run(frontend, count, neighbor_edge_num=3)
+    final_best_passes = set()
+    for view in range(slam.keyframe_count):
+        record = slam.graph.views[view]
+        position = record.nodes.index(record.best_node)
+        partner = record.partners[position]
+        # frame = view + 1 (stride 1 skips frame 0); a pass is keyed (later frame, earlier frame)
+        frame, partner_frame = view + 1, partner + 1
+        key = (max(frame, partner_frame), min(frame, partner_frame))
+        final_best_passes.add(key)
+        pair = frontend.passes[key]
+        expected = estimate_shared_intrinsics(pair.pts3d_i, pair.conf_i, pair.pts3d_j, pair.conf_j)
+        assert np.array_equal(slam.keyframe(view).K, expected)
+    assert any(record.best_node != record.nodes[0] for record in slam.graph.views)  # best nodes did change
+    assert len(estimates) == len(final_best_passes)  # one estimate per final best pass, none for superseded ones

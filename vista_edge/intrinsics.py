@@ -4,8 +4,8 @@ The official pipeline fixes the principal point at (W/2, H/2) = (112, 112) and s
 each focal length in closed form by confidence-weighted least squares over every pixel of
 both views: u ~ fx * X/Z, v ~ fy * Y/Z, with integer pixel indices u = col - cx, v = row - cy.
 
-It runs once per pass whose node becomes its view's best, so it is on the pipeline's hot
-path: the sums run in the inputs' precision (float32 network outputs stay float32, about
+It runs about once per keyframe (for the pass of each view's best node), on the pipeline's
+hot path: the sums run in the inputs' precision (float32 network outputs stay float32, about
 1e-7 relative from the float64 sums) as a few BLAS dot products. A non-finite ratio (Z = 0)
 makes a sum non-finite; only then are the ratios masked, in float64.
 """

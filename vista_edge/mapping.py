@@ -26,18 +26,42 @@ SCALE_POSE_WEIGHT = 2.0  # official id_pose_conf: the 6 pose dims of a scale edg
 MIN_WEIGHT = 1e-6
 
 
+class PassIntrinsics:
+    """The shared K of one accepted pass, estimated on first use (it is the costliest step here).
+
+    A node that becomes its view's best is often superseded by a later pass within a few
+    keyframes; its K is then never estimated. Until then the estimator holds the pass's
+    pointmaps (so they must not be modified); once estimated, it is dropped.
+    """
+
+    __slots__ = ("_K", "_estimate")
+
+    def __init__(self, estimate: Callable[[], np.ndarray]) -> None:
+        self._estimate: Callable[[], np.ndarray] | None = estimate
+        self._K: np.ndarray | None = None
+
+    def __call__(self) -> np.ndarray:
+        if self._estimate is not None:
+            self._K = np.asarray(self._estimate(), dtype=np.float64)
+            self._estimate = None
+        return self._K
+
+
 @dataclass(frozen=True)
 class NodeMaps:
     """Depth (z of the pass's pointmap, network units), confidence, and the pass's shared K.
 
-    K is only estimated for nodes that become their view's best node at creation, the only
-    ones whose K is ever read (outputs); it is None for the others.
+    Only a view's best node carries its pass's `intrinsics`, the only K ever read (outputs).
     """
 
     depth: np.ndarray
     conf: np.ndarray
     mean_conf: float
-    K: np.ndarray | None = None
+    intrinsics: PassIntrinsics | None = None
+
+    @property
+    def K(self) -> np.ndarray | None:
+        return None if self.intrinsics is None else self.intrinsics()
 
 
 @dataclass
@@ -78,17 +102,37 @@ def split_sim3(world_T_node: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def depth_scale(
-    depth_n: np.ndarray, conf_n: np.ndarray, depth_f: np.ndarray, conf_f: np.ndarray
+    depth_n: np.ndarray,
+    conf_n: np.ndarray,
+    depth_f: np.ndarray,
+    conf_f: np.ndarray,
+    scratch: np.ndarray | None = None,
 ) -> tuple[float, float]:
     """Scale s with s·D_n ≈ D_f and its confidence (official estimate_scale_with_depth_and_confidence).
 
     s = Σ w D_n D_f / Σ w D_n², w = max(c_n c_f, 1e-6); confidence = mean(sqrt(c_n c_f)).
-    Two float32 dot products over the flattened maps: this runs twice per pass.
+    It runs for every node but a view's first, so the temporaries go to `scratch` (2, H, W)
+    when given (fresh 224x224 buffers cost page faults) and every sum, the mean too, is a
+    float32 BLAS dot product.
     """
-    product = conf_n * conf_f
-    weighted_n = (np.maximum(product, np.float32(MIN_WEIGHT)) * depth_n).ravel()
-    scale = float(np.dot(weighted_n, depth_f.ravel())) / float(np.dot(weighted_n, depth_n.ravel()))
-    return scale, float(np.sqrt(product).mean())
+    if scratch is None:
+        scratch = np.empty((2, *conf_n.shape), dtype=np.result_type(conf_n, conf_f, depth_n))
+    weights, root = scratch[0], scratch[1]
+    np.multiply(conf_n, conf_f, out=weights)
+    np.sqrt(weights, out=root)
+    confidence = float(np.vdot(root.ravel(), _ones(root.size, root.dtype))) / root.size
+    np.maximum(weights, weights.dtype.type(MIN_WEIGHT), out=weights)
+    weighted_n = np.multiply(weights, depth_n, out=weights).ravel()
+    scale = float(np.vdot(weighted_n, depth_f.ravel())) / float(np.vdot(weighted_n, depth_n.ravel()))
+    return scale, confidence
+
+
+@functools.cache
+def _ones(size: int, dtype: np.dtype) -> np.ndarray:
+    """A read-only vector of ones, so a mean is one BLAS dot product."""
+    ones = np.ones(size, dtype=dtype)
+    ones.flags.writeable = False
+    return ones
 
 
 class ViewGraph:
@@ -98,8 +142,13 @@ class ViewGraph:
     mirrors every node and edge into it and reads the optimised poses back.
     """
 
-    def __init__(self, backend: object | None = None) -> None:
+    def __init__(self, backend: object | None = None, *, intrinsics_window: int = 4) -> None:
         self.backend = backend
+        # best-node K stays unestimated while a view is among the last `intrinsics_window` ones
+        # (its pass's pointmaps are held meanwhile: a few MB), then it is estimated and they are freed
+        self.intrinsics_window = intrinsics_window
+        self._unsettled_views: set[int] = set()
+        self._buffers: np.ndarray | None = None
         self.views: list[ViewRecord] = []
         self.node_views: list[int] = []
         self.node_poses: list[np.ndarray] = []
@@ -114,17 +163,22 @@ class ViewGraph:
     def add_view(self) -> int:
         """Register a new keyframe; it gets nodes only through accepted passes."""
         self.views.append(ViewRecord())
-        return len(self.views) - 1
+        view = len(self.views) - 1
+        settled = [v for v in self._unsettled_views if v < view - self.intrinsics_window]
+        for old_view in settled:
+            self.views[old_view].best.intrinsics()
+            self._unsettled_views.discard(old_view)
+        return view
 
     def add_pass(
         self, i: int, j: int, pair: PairResult, intrinsics: Callable[[], np.ndarray], *, is_loop: bool = False
     ) -> None:
         """Add the nodes and edges of an accepted pass (i, j), i > j (official connect_view_i_j).
 
-        `intrinsics()` estimates the pass's shared K; it is called at most once, and only when
-        one of the two new nodes becomes its view's best node (it is the costliest step here).
+        `intrinsics()` estimates the pass's shared K; it is called at most once, and only if
+        one of the two new nodes is still its view's best node a few keyframes later.
         """
-        shared_K = functools.cache(intrinsics)
+        shared_K = PassIntrinsics(intrinsics)
         view_i_is_new = not self.views[i].nodes
         node_i = self._add_node(i, j, pair.pts3d_i[..., 2], pair.conf_i, shared_K)
         node_j = self._add_node(j, i, pair.pts3d_j[..., 2], pair.conf_j, shared_K)
@@ -148,33 +202,43 @@ class ViewGraph:
         self.edge_count += len(self._pending_edges)
         self._pending_edges.clear()
 
-    def _add_node(
-        self, view: int, partner: int, depth: np.ndarray, conf: np.ndarray, shared_K: Callable[[], np.ndarray]
-    ) -> int:
+    def _add_node(self, view: int, partner: int, depth: np.ndarray, conf: np.ndarray, shared_K: PassIntrinsics) -> int:
         record = self.views[view]
-        # z of a pointmap is a strided view: one contiguous copy here instead of one per scale edge
-        maps = NodeMaps(
-            depth=np.ascontiguousarray(depth), conf=np.ascontiguousarray(conf), mean_conf=float(conf.mean())
-        )
+        conf = np.ascontiguousarray(conf)
+        mean_conf = float(np.vdot(conf.ravel(), _ones(conf.size, conf.dtype))) / conf.size
+        # strictly greater: on ties the earlier node stays best, as the official view_to_best_node
+        is_best = mean_conf > (record.best.mean_conf if record.best is not None else -np.inf)
+        scratch = self._scratch(depth.shape, np.result_type(depth, conf))
+        if record.first is None or is_best:
+            depth = np.array(depth, order="C")  # kept: its own copy, not a view into the pass's pointmap
+        else:
+            np.copyto(scratch[2], depth)  # only read by the scale edge below
+            depth = scratch[2]
+        maps = NodeMaps(depth=depth, conf=conf, mean_conf=mean_conf)
         node = len(self.node_views)
         self.node_views.append(view)
-        self.node_poses.append(np.eye(4))
         if record.first is None:
             record.first = maps
+            self.node_poses.append(np.eye(4))
         else:
-            self._add_scale_edge(node, record.nodes[0], maps, record.first)
+            first = record.first
+            scale, scale_conf = depth_scale(maps.depth, maps.conf, first.depth, first.conf, scratch[:2])
+            self.node_poses.append(self.node_poses[record.nodes[0]] @ sim3_scale(scale))
+            self._pending_edges.append(("scale", node, record.nodes[0], scale, scale_conf))
         record.nodes.append(node)
         record.partners.append(partner)
-        if maps.mean_conf > (record.best.mean_conf if record.best is not None else -np.inf):
-            # strictly greater: on ties the earlier node stays best, as the official view_to_best_node
+        if is_best:
             record.best_node = node
-            record.best = dataclasses.replace(maps, K=np.asarray(shared_K(), dtype=np.float64))
+            record.best = dataclasses.replace(maps, intrinsics=shared_K)
+            self._unsettled_views.add(view)
         return node
 
-    def _add_scale_edge(self, node: int, first_node: int, maps: NodeMaps, first: NodeMaps) -> None:
-        scale, scale_conf = depth_scale(maps.depth, maps.conf, first.depth, first.conf)
-        self.node_poses[node] = self.node_poses[first_node] @ sim3_scale(scale)
-        self._pending_edges.append(("scale", node, first_node, scale, scale_conf))
+    def _scratch(self, map_shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
+        """Three reusable (H, W) buffers for per-node temporaries (single-threaded: `add_pass` only)."""
+        shape = (3, *map_shape)
+        if self._buffers is None or self._buffers.shape != shape or self._buffers.dtype != dtype:
+            self._buffers = np.empty(shape, dtype=dtype)
+        return self._buffers
 
     def window_nodes(self, first_view: int, extra_views: set[int]) -> list[int]:
         """Node ids of views first_view.. plus every node of `extra_views` (loop-related)."""

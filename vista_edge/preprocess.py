@@ -15,6 +15,8 @@ from vista_edge.frontend import IMAGE_SIZE
 EDGE_TRIM = 10
 # Torchvision's grayscale weights on [0, 1] RGB, truncated to uint8 by run.py.
 GREY_WEIGHTS = np.array([0.2989, 0.587, 0.114], dtype=np.float32)
+# Per channel, weight * (level / 255) in float32 for every uint8 level: the exact terms `grey` sums.
+_GREY_TERMS = GREY_WEIGHTS[:, None] * (np.arange(256, dtype=np.float32) / np.float32(255.0))
 
 
 def crop_resize(rgb_u8: np.ndarray) -> np.ndarray:
@@ -28,7 +30,9 @@ def crop_resize(rgb_u8: np.ndarray) -> np.ndarray:
     height, width = rgb_u8.shape[:2]
     if width <= 2 * EDGE_TRIM or height <= 2 * EDGE_TRIM:
         raise InputError(f"image {width}x{height} is too small: it needs more than {2 * EDGE_TRIM} px per side")
-    image = Image.fromarray(rgb_u8).crop((EDGE_TRIM, EDGE_TRIM, width - EDGE_TRIM, height - EDGE_TRIM))
+    # one copy of the trimmed pixels (fromarray of the full frame, then crop, copies twice)
+    trimmed = np.ascontiguousarray(rgb_u8[EDGE_TRIM : height - EDGE_TRIM, EDGE_TRIM : width - EDGE_TRIM])
+    image = Image.fromarray(trimmed)
     trimmed_w, trimmed_h = image.size
     scale = max(IMAGE_SIZE / trimmed_w, IMAGE_SIZE / trimmed_h) + 1e-8
     new_w, new_h = int(trimmed_w * scale), int(trimmed_h * scale)
@@ -50,8 +54,16 @@ def normalize(view_u8: np.ndarray) -> np.ndarray:
 
 
 def grey(view_u8: np.ndarray) -> np.ndarray:
-    """The uint8 grey image the official code feeds to keyframe flow and loop detection."""
-    rgb = view_u8.astype(np.float32) / np.float32(255.0)
-    # Summed left to right in float32, as torchvision does: a dot product rounds differently.
-    luminance = GREY_WEIGHTS[0] * rgb[..., 0] + GREY_WEIGHTS[1] * rgb[..., 1] + GREY_WEIGHTS[2] * rgb[..., 2]
-    return (luminance * np.float32(255.0)).astype(np.uint8)
+    """The uint8 grey image the official code feeds to keyframe flow and loop detection.
+
+    The official sums w_r r + w_g g + w_b b left to right in float32 on [0, 1] values (a dot
+    product rounds differently); each term is looked up from a 256-entry table of the same
+    float32 products, which is the same arithmetic (checked on all 2^24 colours) at half the cost.
+    """
+    if view_u8.dtype != np.uint8 or view_u8.ndim != 3 or view_u8.shape[2] != 3:
+        raise InputError(f"expected an (H, W, 3) uint8 RGB view, got {view_u8.shape} {view_u8.dtype}")
+    luminance = np.take(_GREY_TERMS[0], view_u8[..., 0])
+    luminance += np.take(_GREY_TERMS[1], view_u8[..., 1])
+    luminance += np.take(_GREY_TERMS[2], view_u8[..., 2])
+    luminance *= np.float32(255.0)
+    return luminance.astype(np.uint8)

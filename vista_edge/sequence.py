@@ -8,7 +8,6 @@ current pipeline, so an interrupted run can still write what it computed.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
@@ -62,11 +61,12 @@ class SequenceRun:
         """False when the pass must be redone in stride mode."""
         frames = iter(self.open_frames())
         while True:
-            start = time.perf_counter()
+            clock = self.slam.timer.clock
+            start = clock()
             item = next(frames, None)
             if item is None:
                 return True
-            self.slam.timer.add("load", time.perf_counter() - start)
+            self.slam.timer.add("load", clock() - start)
             result = self.slam.step(*item)
             if self.on_step is not None:
                 self.on_step(self.slam, result)

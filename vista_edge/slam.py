@@ -131,7 +131,11 @@ class Slam:
         self.timer = StageTimer()
         self.keyframer = self._make_keyframer(total_frames)
         self.loop_detector = self._make_loop_detector(retrieval) if self.config.loop_closure else None
-        self.graph = ViewGraph(self._make_backend() if self.config.pgo else None)
+        # a view gains neighbour nodes until neighbor_edge_num later views exist: estimate its K after that
+        self.graph = ViewGraph(
+            self._make_backend() if self.config.pgo else None,
+            intrinsics_window=self.config.neighbor_edge_num + 1,
+        )
         self.pgo = PgoScheduler(self.graph, background=background_pgo)
         self._encoded: list[EncodedView] = []
         self._images: list[np.ndarray] = []
@@ -209,7 +213,8 @@ class Slam:
             timestamp = np.nextafter(self._timestamps[-1], np.inf)  # keep keyframe times strictly increasing
         with self.timer.stage("encoder"):
             encoded = self.frontend.encode(view)
-        i = self.graph.add_view()
+        with self.timer.stage("graph"):
+            i = self.graph.add_view()
         self._encoded.append(encoded)
         self._images.append(view)
         self._greys.append(grey_view)
