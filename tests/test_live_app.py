@@ -41,8 +41,18 @@ class Listener:
         while not self._stop.is_set():
             self.reader.pump(0.05)
 
+    def wait_for(self, name: str, count: int, timeout_s: float, alive=lambda: True) -> None:
+        """Until `count` messages `name` arrived (model loading, a loaded machine: no fixed sleeps)."""
+        deadline = time.monotonic() + timeout_s
+        while len(self.reader.of_type(name)) < count and time.monotonic() < deadline and alive():
+            time.sleep(0.05)
+
     def close(self) -> MavReader:
-        time.sleep(0.2)
+        """Stop once the link has been quiet for half a second: everything sent has arrived."""
+        seen = -1
+        while seen != len(self.reader.messages):
+            seen = len(self.reader.messages)
+            time.sleep(0.5)
         self._stop.set()
         self._thread.join()
         self.sock.close()
@@ -65,7 +75,8 @@ def test_oracle_run_streams_a_tracked_pose_for_every_frame(tmp_path):
     folder = render_sequence("loop2")
     oracle = OracleAdapter(folder)
     listener = Listener()
-    argv = ["--tum", str(folder), "--realtime", "--realtime-speed", "0.5", "--duration", "4", "-o", str(tmp_path)]
+    # a quarter speed: 2 s of the flight at 7.5 Hz, which a loaded machine still keeps up with (no drops)
+    argv = ["--tum", str(folder), "--realtime", "--realtime-speed", "0.25", "--duration", "8", "-o", str(tmp_path)]
     argv += ["--mavlink", f"udpout:127.0.0.1:{listener.port}", "--allow-unscaled", "--level-wait", "0", "-q"]
     assert app.run_live(build_parser().parse_args(argv), frontend=oracle) == 0
     reader = listener.close()
@@ -79,14 +90,40 @@ def test_oracle_run_streams_a_tracked_pose_for_every_frame(tmp_path):
     assert len(np.loadtxt(tmp_path / "live_poses.tum")) == summary["poses"]
     assert (tmp_path / "trajectory.npy").is_file() and (tmp_path / "summary.json").is_file()
     assert summary["keyframe_switches"] >= 3
-    rows = np.loadtxt(tmp_path / "live_poses.csv", delimiter=",", skiprows=1)
+    # no loop in 2 s of flight: keyframe switches (but the first, which starts the stream) are blended,
+    # only a relocalisation may reset
+    assert summary["blended_corrections"] >= summary["keyframe_switches"] - 1 - summary["resets"]
+    assert summary["resets"] == summary["resets_by_reason"].get("relocalisation", 0) <= 1
+    assert {m.reset_counter for m in odometry} == set(range(summary["resets"] + 1))
+    ate_m, path_m = tracked_ate(tmp_path, oracle)
+    assert ate_m < 0.1 * path_m
+
+
+def tracked_ate(folder, oracle: OracleAdapter) -> tuple[float, float]:
+    """(ATE of the tracked streamed poses, length of the true path over them), metres."""
+    rows = np.loadtxt(folder / "live_poses.csv", delimiter=",", skiprows=1)
     good = rows[rows[:, 9] > 0]
     truth = np.array([oracle.sequence.pose(int(seq))[:3, 3] for seq in good[:, 0]])
-    path_m = np.sum(np.linalg.norm(np.diff(truth, axis=0), axis=1))
-    assert sim3_ate(good[:, 2:5], truth) < 0.1 * path_m
+    return sim3_ate(good[:, 2:5], truth), float(np.sum(np.linalg.norm(np.diff(truth, axis=0), axis=1)))
 
 
-def write_video(path, frames: int = 75) -> None:
+def test_whole_oracle_flight_with_its_loop_closure_resets_a_few_times_at_most(tmp_path):
+    """Both laps (20 s, ~180 keyframe switches, a loop closure) at half speed: resets stay rare."""
+    folder = render_sequence("loop2")
+    oracle = OracleAdapter(folder)
+    argv = ["--tum", str(folder), "--realtime", "--realtime-speed", "0.5", "-o", str(tmp_path)]
+    argv += ["--udp-json", f"127.0.0.1:{free_udp_port()}", "--allow-unscaled", "-q"]
+    assert app.run_live(build_parser().parse_args(argv), frontend=oracle) == 0
+    summary = json.loads((tmp_path / "live_summary.json").read_text())
+    assert summary["keyframe_switches"] >= 100 and summary["stopped_by"] == "end of input"
+    assert summary["resets"] <= 3, summary["resets_by_reason"]  # the old stream reset ~70 times here
+    assert set(summary["resets_by_reason"]) <= {"loop_closure", "relocalisation"}
+    assert summary["blended_corrections"] >= summary["keyframe_switches"] - 1 - summary["resets"]
+    ate_m, path_m = tracked_ate(tmp_path, oracle)
+    assert path_m > 10.0 and ate_m < 0.05 * path_m
+
+
+def write_video(path, frames: int = 150) -> None:
     from seqio import Sequence
 
     sequence = Sequence(str(render_sequence("loop2")))
@@ -115,10 +152,8 @@ def test_cli_video_realtime_tiny_model_streams_then_stops_cleanly(tmp_path, stop
     process = subprocess.Popen(
         command, cwd=REPO, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(REPO)}
     )
-    deadline = time.monotonic() + 60
-    while not listener.reader.of_type("ODOMETRY") and time.monotonic() < deadline and process.poll() is None:
-        time.sleep(0.05)  # model loading: the stream starts when the keyframe process is ready
-    time.sleep(2.0)
+    # model loading, then 40 poses (the video lasts 5 s, so the signal stops it): counted, not slept for
+    listener.wait_for("ODOMETRY", 40, timeout_s=120, alive=lambda: process.poll() is None)
     process.send_signal(stop_signal)
     _, stderr = process.communicate(timeout=60)
     reader = listener.close()

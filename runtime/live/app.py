@@ -191,6 +191,7 @@ def live_summary(loop: LiveLoop, source: Any, wall_s: float, stopped_by: str | N
         "pose_graph_corrections": loop.stats.corrections,
         "reset_counter": loop.stream.reset_counter,
         "resets": loop.stream.resets,
+        "resets_by_reason": dict(loop.stream.reset_reasons),
         "blended_corrections": loop.stream.blends,
         "metric_scale": loop.metric.value,
         "levelled_from": loop.levelled_from,

@@ -21,13 +21,15 @@ from runtime.sources.base import Frame
 @dataclass(frozen=True)
 class KeyframeUpdate:
     """`target` is a new keyframe to track against (None: none new); `world_T_cam` maps keyframe
-    ids to their current SE(3) poses; `optimized` says a PGO changed them; `metric_ratio` is the
-    stereo-depth scale measured on the new keyframe (metres per world unit), if the frame had depth."""
+    ids to their current SE(3) poses; `optimized` says a PGO changed them, `loop_closure` that a loop
+    edge was accepted since the previous PGO (its correction may be a genuine jump); `metric_ratio`
+    is the stereo-depth scale measured on the new keyframe (metres per world unit), if the frame had depth."""
 
     target: KeyframeTarget | None
     world_T_cam: Mapping[int, np.ndarray]  # noqa: N815 (frame convention in the name)
     optimized: bool
     metric_ratio: float | None = None
+    loop_closure: bool = False
 
 
 class KeyframeBackend(Protocol):
@@ -45,9 +47,21 @@ class SlamBackend:
         self.slam = slam
         self._capture_ns: dict[int, int] = {}
         self._target_id: int | None = None
+        self._loops_seen = 0
+        self._loop_pending = False  # a loop edge accepted, its PGO not yet applied
+
+    def _loop_closed(self, optimized: bool) -> bool:
+        """True for the first PGO result after a loop edge was accepted."""
+        loops = self.slam.stats().loops_accepted
+        self._loop_pending = self._loop_pending or loops > self._loops_seen
+        self._loops_seen = loops
+        closed = optimized and self._loop_pending
+        self._loop_pending = self._loop_pending and not optimized
+        return closed
 
     def process(self, frame: Frame) -> KeyframeUpdate | None:
         step = self.slam.step(frame.rgb, frame.timestamp_s)
+        loop_closure = self._loop_closed(step.optimized)
         if not step.is_keyframe and not step.optimized:
             return None
         if step.is_keyframe:
@@ -71,7 +85,9 @@ class SlamBackend:
             )
             if frame.depth is not None and newest.view_id == step.view_id:
                 ratio = stereo_ratio(depth_to_view(frame.depth), depth_world, newest.conf, ScaleParams())
-        return KeyframeUpdate(target=target, world_T_cam=poses, optimized=step.optimized, metric_ratio=ratio)
+        return KeyframeUpdate(
+            target=target, world_T_cam=poses, optimized=step.optimized, metric_ratio=ratio, loop_closure=loop_closure
+        )
 
     def finish(self) -> None:
         self.slam.finish()

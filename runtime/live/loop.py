@@ -16,9 +16,9 @@ from typing import Protocol
 
 import numpy as np
 
-from runtime.live.frames import LocalFrame, Mounting, level_rotation, roll_pitch_from_accel
+from runtime.live.frames import LocalFrame, Mounting, invert_rigid, level_rotation, roll_pitch_from_accel
 from runtime.live.keyframes import KeyframeUpdate
-from runtime.live.pose_stream import PoseStream
+from runtime.live.pose_stream import Event, PoseStream
 from runtime.live.scale import MetricScale, range_ratio
 from runtime.live.tracking import FrameTracker, TrackResult
 from runtime.outputs.mavlink import FlightControllerState
@@ -96,12 +96,21 @@ class LiveLoop:
         self.stats.frames += 1
         grey_view = grey(crop_resize(frame.rgb))
         self.worker.offer(frame)
-        discontinuity = any([self._apply(update) for update in self.worker.poll()])
+        events: set[Event] = set()
+        moved = np.eye(4)  # how this frame's updates moved the current keyframe (world, left-multiplied)
+        for update in self.worker.poll():
+            event, correction = self._apply(update)
+            if event is not None:
+                events.add(event)
+                moved = correction @ moved
         track = self.tracker.track(grey_view, frame.timestamp_ns)
+        # this frame as the previous anchor (the keyframe before its correction) places it
+        reference = None if track.lost else invert_rigid(moved) @ track.world_T_cam
         switched = self._switch_keyframe(grey_view, frame.timestamp_ns, track)
         if switched is not None:
-            track, discontinuity = switched, True  # a new anchor: the raw pose may jump
-        sample = self._publish(frame, track, discontinuity)
+            track = switched
+            events.add(Event.KEYFRAME_SWITCH)
+        sample = self._publish(frame, track, frozenset(events), reference)
         self.stats.step_seconds.append(time.perf_counter() - start)
         return sample
 
@@ -133,8 +142,8 @@ class LiveLoop:
         self.stats.keyframe_switches += 1
         return probe
 
-    def _apply(self, update: KeyframeUpdate) -> bool:
-        """Fold one keyframe update in; True when the raw pose may jump (its anchor moved)."""
+    def _apply(self, update: KeyframeUpdate) -> tuple[Event | None, np.ndarray]:
+        """Fold one keyframe update in; the event and world correction when the current keyframe moved."""
         if update.metric_ratio is not None:
             self.metric.add_ratio(update.metric_ratio)
         if update.target is not None:
@@ -143,16 +152,19 @@ class LiveLoop:
             self._candidate = candidate
             self._relocalise_tries = 0
             self._rangefinder_ratio(update.target.depth, update.target.capture_ns)
-        moved = False
+        correction = None
         for tracker in (self.tracker, self._candidate):
             current = None if tracker is None else tracker.target
             if current is not None and current.keyframe_id in update.world_T_cam:
                 pose = update.world_T_cam[current.keyframe_id]
                 if not np.allclose(pose, current.world_T_cam):
+                    if tracker is self.tracker:
+                        correction = pose @ invert_rigid(current.world_T_cam)
                     tracker.update_keyframe_pose(pose)
-                    moved = moved or tracker is self.tracker
-        self.stats.corrections += int(moved)
-        return moved
+        if correction is None:
+            return None, np.eye(4)
+        self.stats.corrections += 1
+        return (Event.LOOP_CLOSURE if update.loop_closure else Event.POSE_GRAPH), correction
 
     def _rangefinder_ratio(self, depth: np.ndarray, capture_ns: int) -> None:
         if not self.rangefinder_scale or self.fc_state is None:
@@ -179,24 +191,33 @@ class LiveLoop:
         )
         return np.eye(3)
 
-    def _publish(self, frame: Frame, track: TrackResult, discontinuity: bool) -> PoseSample:
-        """Stream this frame: its pose, or a quality -1 sample while lost or before the scale is known."""
+    def _publish(
+        self, frame: Frame, track: TrackResult, events: frozenset[Event], reference: np.ndarray | None
+    ) -> PoseSample:
+        """Stream this frame: its pose, or a quality -1 sample while lost or before the scale is known.
+
+        `reference` (world) is this frame's pose under the previous anchor, when there was one.
+        """
         scale = self.metric.value
-        local_T_body = None
+        local_T_body = local_reference = None
         if scale is None:
             self.stats.unscaled_frames += int(not track.lost)
         elif not track.lost:
             if self.local_frame is None:
                 self.local_frame = LocalFrame(self.mounting, track.world_T_cam, self._level(frame))
             local_T_body = self.local_frame.local_T_body(track.world_T_cam, scale)
+            if self.metric.take_reset():
+                events = events | {Event.SCALE}
+            elif reference is not None and events:
+                local_reference = self.local_frame.local_T_body(reference, scale)
         sample = self.stream.update(
             local_T_body,
             track,
             capture_ns=frame.timestamp_ns,
             seq=frame.seq,
             metric_scale=scale or 1.0,
-            discontinuity=discontinuity,
-            force_reset=local_T_body is not None and self.metric.take_reset(),
+            events=events,
+            reference=local_reference,
         )
         self.stats.poses += 1
         self.stats.lost += int(sample.lost)

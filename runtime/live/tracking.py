@@ -20,6 +20,7 @@ from vista_edge.frontend import IMAGE_SIZE
 from vista_edge.geometry import so3
 
 MAX_EXTRAPOLATION = 20.0  # frames' worth of constant-velocity prediction after a stall
+MIN_IN_FRONT = 0.9  # fraction of PnP inliers that must lie in front of the camera
 
 
 @dataclass(frozen=True)
@@ -286,10 +287,13 @@ class FrameTracker:
             self._points[index], self._uv[index].astype(np.float64), target.K, None, rvec, tvec
         )
         cam_T_kf = rigid(cv2.Rodrigues(rvec)[0], tvec.ravel())
+        depth = (self._points[index] @ cam_T_kf[:3, :3].T + cam_T_kf[:3, 3])[:, 2]
+        if not np.all(np.isfinite(cam_T_kf)) or np.mean(depth > 0) < MIN_IN_FRONT:
+            self._cam_T_kf = None  # a degenerate solution with the points behind the camera
+            return self._lost(tracked, count)
         self._cam_T_kf = cam_T_kf
         projected, _ = cv2.projectPoints(self._points[index], rvec, tvec, target.K, None)
         rms = float(np.sqrt(np.mean(np.sum((projected.reshape(-1, 2) - self._uv[index]) ** 2, axis=1))))
-        depth = (self._points[index] @ cam_T_kf[:3, :3].T + cam_T_kf[:3, 3])[:, 2]
         ratio = count / tracked
         quality = int(np.clip(round(100 * ratio * min(1.0, count / p.good_inliers)), 1, 100))
         return TrackResult(
