@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -172,18 +173,25 @@ def test_cli_video_realtime_tiny_model_streams_then_stops_cleanly(tmp_path, stop
     assert "capture-to-send latency over" in stderr and "VISO_DELAY_MS" in stderr
 
 
-@pytest.mark.skipif(shutil.which("mavproxy.py") is None, reason="MAVProxy is not installed")
+def find_mavproxy() -> str | None:
+    """MAVProxy from this interpreter's environment (CI calls pytest without activating it), else PATH."""
+    beside = Path(sys.executable).with_name("mavproxy.py")
+    return str(beside) if beside.is_file() else shutil.which("mavproxy.py")
+
+
+@pytest.mark.skipif(find_mavproxy() is None, reason="MAVProxy is not installed")
 def test_mavproxy_routes_the_stream_unchanged(tmp_path):
     listener = Listener()
     router_port = free_udp_port()
     router = subprocess.Popen(
         [
-            "mavproxy.py",
+            find_mavproxy(),
             f"--master=udpin:127.0.0.1:{router_port}",
             f"--out=udpout:127.0.0.1:{listener.port}",
             "--daemon",
             "--non-interactive",
         ],
+        cwd=tmp_path,  # MAVProxy writes its telemetry log (mav.tlog) into its working folder
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
