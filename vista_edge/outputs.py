@@ -39,7 +39,7 @@ class RunResults:
     """Everything a finished (or interrupted) run leaves, keyframe arrays of length N."""
 
     timestamps: np.ndarray
-    world_T_cam: np.ndarray  # noqa: N815 (frame convention in the name)
+    world_T_cam: np.ndarray
     scales: np.ndarray
     depths: np.ndarray
     confs: np.ndarray

@@ -48,7 +48,7 @@ class StepResult:
     frame_index: int
     is_keyframe: bool
     view_id: int | None
-    world_T_cam: np.ndarray | None  # noqa: N815 (frame convention in the name)
+    world_T_cam: np.ndarray | None
     optimized: bool = False
     stopped: bool = False
     needs_stride_restart: bool = False
@@ -72,7 +72,7 @@ class Keyframe:
     depth: np.ndarray | None
     conf: np.ndarray | None
     K: np.ndarray | None
-    world_T_cam_sim3: np.ndarray  # noqa: N815 (frame convention in the name)
+    world_T_cam_sim3: np.ndarray
 
     @property
     def world_T_cam(self) -> np.ndarray:

@@ -18,7 +18,7 @@ class Trajectory:
     """
 
     timestamps: np.ndarray
-    world_T_cam: np.ndarray  # noqa: N815 (frame convention in the name)
+    world_T_cam: np.ndarray
 
     def __post_init__(self) -> None:
         timestamps = np.asarray(self.timestamps, dtype=np.float64)

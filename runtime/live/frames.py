@@ -39,7 +39,7 @@ def _floats(text: str, count: int, what: str, example: str) -> np.ndarray:
 class Mounting:
     """How the camera sits on the vehicle: `body_R_cam` (3, 3) and lever arm `body_t_cam` (3,) metres, FRD."""
 
-    body_R_cam: np.ndarray  # noqa: N815 (frame convention in the name)
+    body_R_cam: np.ndarray
     body_t_cam: np.ndarray
 
     def __post_init__(self) -> None:
@@ -105,8 +105,8 @@ class LocalFrame:
     """
 
     mounting: Mounting
-    world_T_cam0: np.ndarray  # noqa: N815 (frame convention in the name)
-    local_R_body0: np.ndarray  # noqa: N815 (frame convention in the name)
+    world_T_cam0: np.ndarray
+    local_R_body0: np.ndarray
 
     def local_T_body(self, world_T_cam: np.ndarray, metric_scale: float) -> np.ndarray:
         """SE(3) camera pose in SLAM world units -> SE(3) body pose in the local frame, metres."""

@@ -26,7 +26,7 @@ class KeyframeUpdate:
     is the stereo-depth scale measured on the new keyframe (metres per world unit), if the frame had depth."""
 
     target: KeyframeTarget | None
-    world_T_cam: Mapping[int, np.ndarray]  # noqa: N815 (frame convention in the name)
+    world_T_cam: Mapping[int, np.ndarray]
     optimized: bool
     metric_ratio: float | None = None
     loop_closure: bool = False

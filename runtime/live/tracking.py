@@ -36,7 +36,7 @@ class KeyframeTarget:
     depth: np.ndarray
     conf: np.ndarray
     K: np.ndarray
-    world_T_cam: np.ndarray  # noqa: N815 (frame convention in the name)
+    world_T_cam: np.ndarray
     capture_ns: int
 
     def __post_init__(self) -> None:
@@ -74,7 +74,7 @@ class TrackResult:
     """
 
     keyframe_id: int
-    world_T_cam: np.ndarray | None  # noqa: N815 (frame convention in the name)
+    world_T_cam: np.ndarray | None
     tracked: int
     inliers: int
     quality: int

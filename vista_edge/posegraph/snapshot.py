@@ -19,7 +19,7 @@ from vista_edge.posegraph.lm import LMParams, OptimizeReport, levenberg_marquard
 class GraphSnapshot:
     """Nodes (N, 4, 4) world_T_cam, their views (N,), all edges, and the free mask after gauge fixing (N,)."""
 
-    world_T_nodes: np.ndarray  # noqa: N815 (frame convention in the name)
+    world_T_nodes: np.ndarray
     views: np.ndarray
     edges: factors.EdgeSet
     free: np.ndarray
@@ -35,8 +35,8 @@ class OptimizationResult:
 
     num_nodes: int
     free_ids: np.ndarray
-    world_T_free_before: np.ndarray  # noqa: N815 (frame convention in the name)
-    world_T_free: np.ndarray  # noqa: N815 (frame convention in the name)
+    world_T_free_before: np.ndarray
+    world_T_free: np.ndarray
     report: OptimizeReport
 
 
