@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from runtime.sources.base import Frame
-from runtime.sources.realtime import LatestFrameSlot, RealtimeSource
+from runtime.sources.capture_thread import LatestFrameSlot
+from runtime.sources.realtime import RealtimeSource
 from runtime.sources.v4l2 import CameraRequest, V4L2Source, capture_time_ns, check_mode, open_capture
 from vista_edge.errors import CameraError, ConfigError
 

@@ -16,9 +16,7 @@ from __future__ import annotations
 
 import datetime
 import sys
-import threading
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from runtime.sources.base import Frame, ImuSample
-from runtime.sources.realtime import LatestFrameSlot
+from runtime.sources.capture_thread import CaptureThreadSource, LatestFrameSlot
 from vista_edge.errors import CameraError
 
 RECONNECT_S = 1.0
@@ -176,8 +174,10 @@ def usb_warning(dai: Any, pipeline: Any) -> str | None:
     return None
 
 
-class DepthAISource:
+class DepthAISource(CaptureThreadSource):
     """Frames from an OAK (or a replayed video through the same host nodes); see the module docstring."""
+
+    join_timeout_s = 5.0  # stopping a device pipeline takes longer than a V4L2 read
 
     def __init__(self, request: OakRequest) -> None:
         self.dai = import_depthai()
@@ -187,10 +187,8 @@ class DepthAISource:
             raise CameraError(
                 "no OAK device found: check the USB cable, power and udev rules (or use --camera /dev/videoN)"
             )
-        self.slot = LatestFrameSlot()
         self.reconnects = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._supervise, name="oak-supervisor", daemon=True)
+        super().__init__("oak-supervisor")
 
     def _run_once(self) -> None:
         pipeline, _ = build_pipeline(self.dai, self.request, self.slot)
@@ -205,7 +203,7 @@ class DepthAISource:
         finally:
             pipeline.stop()
 
-    def _supervise(self) -> None:
+    def _capture_loop(self) -> None:
         error: BaseException | None = None
         while not self._stop.is_set():
             try:
@@ -224,20 +222,3 @@ class DepthAISource:
             self._stop.wait(RECONNECT_S)
             self.reconnects += 1
         self.slot.finish(error)
-
-    def __iter__(self) -> Iterator[Frame]:
-        if not self._thread.is_alive() and not self._stop.is_set():
-            self._thread.start()
-        yield from self.slot.drain(self._stop)
-
-    @property
-    def dropped(self) -> int:
-        return self.slot.dropped
-
-    def expected_frames(self) -> int | None:
-        return None
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=5.0)

@@ -12,16 +12,15 @@ from __future__ import annotations
 
 import os
 import sys
-import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import cv2
 
 from runtime.sources.base import Frame
-from runtime.sources.realtime import LatestFrameSlot
+from runtime.sources.capture_thread import CaptureThreadSource
 from vista_edge.errors import CameraError
 
 REOPEN_S = 1.0
@@ -85,7 +84,7 @@ def capture_time_ns(kernel_ms: float, host_ns: int) -> int:
     return kernel_ns if abs(kernel_ns - host_ns) < MAX_CLOCK_GAP_NS else host_ns
 
 
-class V4L2Source:
+class V4L2Source(CaptureThreadSource):
     """Live frames from a V4L2 camera; see the module docstring."""
 
     def __init__(self, request: CameraRequest, opener: Callable[[CameraRequest], Any] = open_capture) -> None:
@@ -95,13 +94,11 @@ class V4L2Source:
         self._capture = opener(request)  # missing or busy at start: CameraError, nothing to keep yet
         for warning in check_mode(self._capture, request):
             print(f"vista-edge: warning: {warning}", file=sys.stderr)
-        self.slot = LatestFrameSlot()
         self.reconnects = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._grab_loop, name="v4l2-grab", daemon=True)
         self._seq = 0
+        super().__init__("v4l2-grab")
 
-    def _grab_loop(self) -> None:
+    def _capture_loop(self) -> None:
         failures = 0
         while not self._stop.is_set():
             if self._capture is None:
@@ -134,22 +131,9 @@ class V4L2Source:
         self.reconnects += 1
         print(f"vista-edge: {self.name} is back (reconnect {self.reconnects})", file=sys.stderr)
 
-    def __iter__(self) -> Iterator[Frame]:
-        if not self._thread.is_alive() and not self._stop.is_set():
-            self._thread.start()
-        yield from self.slot.drain(self._stop)
-
-    @property
-    def dropped(self) -> int:
-        return self.slot.dropped
-
-    def expected_frames(self) -> int | None:
-        return None
-
     def close(self) -> None:
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=2.0)
-        elif self._capture is not None:
+        running = self._thread.is_alive()
+        super().close()
+        if not running and self._capture is not None:
             self._capture.release()
             self._capture = None
