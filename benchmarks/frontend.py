@@ -4,10 +4,12 @@
     .venv/bin/python benchmarks/frontend.py --tiny          # smoke run on the tiny config
 
 Times the encoder (one view), the decoder + pose head (one pair) and the point head (one
-view), each as the best of --repeat runs after two warm-ups, engines interleaved run by run (on a
-shared machine the minimum is the least disturbed estimate of each engine's cost), all on the same
-thread count. Prints ms, ratios against torch eager and the issue's targets
-(onnxruntime fp32 <= 0.77x torch, int8 <= 0.25x torch with encoder-token cosine >= 0.999).
+view) over --repeat runs after two warm-ups, engines interleaved run by run so that load from
+other processes hits all of them alike, all on the same thread count; onnxruntime sessions
+use the runtime's own options (`runtime.sessions.session_options`). Prints best and median ms
+(on a shared machine the best is the least disturbed estimate of each engine's cost; targets
+are judged on it), ratios against torch eager, the load average before and after, and the issue's
+targets (onnxruntime fp32 <= 0.77x torch, int8 <= 0.25x torch with encoder-token cosine >= 0.999).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from export.config import STAConfig
 from export.pipeline import ExportRequest, export_model
 from export.tiny import TINY_CONFIG, tiny_state_dict
 from export.verify import sample_inputs, token_cosine
+from runtime.sessions import session_options
 from vista_edge.contract import DECODER, ENCODER, POINT_HEAD
 
 FP32_TARGET = 0.77
@@ -38,8 +41,7 @@ COSINE_TARGET = 0.999
 def onnx_runners(
     folder: Path, threads: int, feeds: dict[str, dict[str, np.ndarray]]
 ) -> dict[str, Callable[[], object]]:
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = threads
+    options = session_options(threads)
     runners = {}
     for role in (ENCODER, DECODER, POINT_HEAD):
         session = ort.InferenceSession(str(folder / f"{role}.onnx"), options, providers=["CPUExecutionProvider"])
@@ -83,14 +85,17 @@ def main() -> None:
                 )
             engines[f"onnxruntime {precision}"] = onnx_runners(folder, args.threads, feeds)
         cosine = token_cosine(engines["onnxruntime int8"][ENCODER]()[0], tokens_i.numpy())
+        load_before = os.getloadavg()[0]
         with torch.no_grad():
-            results = interleaved_best(engines, args.repeat)
-    print_table(results, config, args.threads, cosine)
+            times = interleaved_times(engines, args.repeat)
+    print_table(times, config, args.threads, cosine, (load_before, os.getloadavg()[0]))
 
 
-def interleaved_best(engines: dict[str, dict[str, Callable[[], object]]], repeat: int) -> dict[str, dict[str, float]]:
-    """Best ms per engine and graph, engines alternating run by run so that load from other
-    processes on the machine hits all of them alike."""
+Times = dict[str, dict[str, list[float]]]
+
+
+def interleaved_times(engines: dict[str, dict[str, Callable[[], object]]], repeat: int) -> Times:
+    """ms of every run per engine and graph, engines alternating run by run."""
     times: dict[str, dict[str, list[float]]] = {engine: {role: [] for role in runs} for engine, runs in engines.items()}
     for role in (ENCODER, DECODER, POINT_HEAD):
         for runs in engines.values():
@@ -101,7 +106,7 @@ def interleaved_best(engines: dict[str, dict[str, Callable[[], object]]], repeat
                 start = time.perf_counter()
                 runs[role]()
                 times[engine][role].append(1000.0 * (time.perf_counter() - start))
-    return {engine: {role: min(t) for role, t in by_role.items()} for engine, by_role in times.items()}
+    return times
 
 
 def _verdict(value: float, limit: float, at_most: bool) -> str:
@@ -109,18 +114,25 @@ def _verdict(value: float, limit: float, at_most: bool) -> str:
     return "met" if ok else "MISSED"
 
 
-def print_table(results: dict[str, dict[str, float]], config: STAConfig, threads: int, cosine: float) -> None:
-    baseline = results["torch eager"]
+def print_table(times: Times, config: STAConfig, threads: int, cosine: float, load: tuple[float, float]) -> None:
+    best = {engine: {role: min(t) for role, t in by_role.items()} for engine, by_role in times.items()}
+    median = {engine: {role: float(np.median(t)) for role, t in by_role.items()} for engine, by_role in times.items()}
+    baseline = best["torch eager"]
     size = "tiny" if config == TINY_CONFIG else "full size"
     versions = f"onnxruntime {ort.__version__}, torch {torch.__version__}"
+    runs = len(next(iter(times["torch eager"].values())))
     print(f"\nfrontend benchmark: {size}, {threads} threads, CPU, {versions}")
-    print(f"{'engine':<18}" + "".join(f"{role + ' ms':>16}{'ratio':>8}" for role in baseline))
-    for engine, times in results.items():
-        cells = "".join(f"{times[role]:16.1f}{times[role] / baseline[role]:8.2f}" for role in baseline)
-        print(f"{engine:<18}{cells}")
-    total = {engine: sum(times.values()) for engine, times in results.items()}
-    fp32 = total["onnxruntime fp32"] / total["torch eager"]
-    int8 = total["onnxruntime int8"] / total["torch eager"]
+    print(f"best / median of {runs} interleaved runs; load average {load[0]:.2f} before, {load[1]:.2f} after")
+    print(f"{'engine':<18}" + "".join(f"{role + ' ms':>22}{'ratio':>7}" for role in baseline) + f"{'total ratio':>13}")
+    for engine in best:
+        cells = "".join(
+            f"{best[engine][role]:12.1f} /{median[engine][role]:8.1f}{best[engine][role] / baseline[role]:7.2f}"
+            for role in baseline
+        )
+        total = sum(best[engine].values()) / sum(baseline.values())
+        print(f"{engine:<18}{cells}{total:13.2f}")
+    fp32 = sum(best["onnxruntime fp32"].values()) / sum(baseline.values())
+    int8 = sum(best["onnxruntime int8"].values()) / sum(baseline.values())
     print(f"total ratio fp32 {fp32:.2f} (target <= {FP32_TARGET}): {_verdict(fp32, FP32_TARGET, True)}")
     print(f"total ratio int8 {int8:.2f} (target <= {INT8_TARGET}): {_verdict(int8, INT8_TARGET, True)}")
     print(

@@ -61,6 +61,23 @@ def _check_io(kind: str, actual: Sequence, expected: Sequence[TensorSpec], path:
         raise ModelError(f"{path.name} {kind} {got} do not match the manifest {want}; re-export the model")
 
 
+def session_options(threads: int | None = None) -> ort.SessionOptions:
+    """Options every vista-edge session uses (the benchmark times exactly these).
+
+    All graph optimisations (GELU/LayerNorm/MatMul+Add -> Gemm fusions, NCHWc conv layout)
+    and sequential execution: the graphs are chains, parallel mode only adds scheduling.
+    `threads` None lets onnxruntime use one thread per physical core. Flushing denormals
+    (`session.set_denormal_as_zero`) and the onnxruntime.transformers fusions (SkipLayerNorm,
+    BiasGelu; com.microsoft ops) measured no gain beyond noise on this CPU.
+    """
+    options = ort.SessionOptions()
+    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    if threads is not None:
+        options.intra_op_num_threads = threads
+    return options
+
+
 def create_session(
     folder: Path,
     entry: GraphEntry,
@@ -77,11 +94,8 @@ def create_session(
         raise ModelError(
             f"{path} does not match the sha256 in manifest.json (corrupt or replaced); re-run vista-export"
         )
-    options = ort.SessionOptions()
-    if threads is not None:
-        options.intra_op_num_threads = threads
     try:
-        session = ort.InferenceSession(str(path), sess_options=options, providers=list(providers))
+        session = ort.InferenceSession(str(path), sess_options=session_options(threads), providers=list(providers))
     except Exception as err:  # onnxruntime raises its own untyped Fail/InvalidProtobuf errors
         first_line = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise ModelError(f"onnxruntime cannot load {path} ({first_line}); re-run vista-export") from None

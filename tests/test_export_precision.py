@@ -7,15 +7,21 @@ import pytest
 from onnx import TensorProto
 
 from export.checkpoint import build_model
-from export.onnx_export import trace_to_onnx
+from export.model import STA
+from export.onnx_export import ROTATE_HALF_PREFIX, trace_to_onnx
 from export.precision import FP32_OPS, convert
 from export.tiny import tiny_state_dict
 
 
 @pytest.fixture(scope="module")
-def decoder_fp32() -> onnx.ModelProto:
+def tiny_model() -> STA:
     model, _ = build_model(tiny_state_dict())
-    return trace_to_onnx("decoder", model)
+    return model
+
+
+@pytest.fixture(scope="module")
+def decoder_fp32(tiny_model: STA) -> onnx.ModelProto:
+    return trace_to_onnx("decoder", tiny_model)
 
 
 def _types(proto: onnx.ModelProto) -> dict[str, int]:
@@ -43,12 +49,21 @@ def test_int8_quantises_weight_matmuls_only(decoder_fp32: onnx.ModelProto) -> No
     proto = convert(decoder_fp32, "int8")
     weights = {init.name for init in decoder_fp32.graph.initializer}
     fp32_ops = decoder_fp32.graph.node
-    linear = sum(1 for n in fp32_ops if n.op_type == "Gemm" or (n.op_type == "MatMul" and n.input[1] in weights))
+    rotations = [n for n in fp32_ops if n.op_type == "MatMul" and n.name.startswith(ROTATE_HALF_PREFIX)]
+    linear = sum(
+        1
+        for n in fp32_ops
+        if n.op_type == "Gemm" or (n.op_type == "MatMul" and n.input[1] in weights and n not in rotations)
+    )
     attention = sum(1 for n in fp32_ops if n.op_type == "MatMul" and n.input[1] not in weights)
     # 4 blocks x 2 streams x 8 projections + decoder_embed x 2 + pose MLP (6 Gemm) x 2 streams
     assert linear == 4 * 2 * 8 + 2 + 2 * 6
+    # RoPE on q and k of self and cross attention, 4 blocks x 2 streams
+    assert len(rotations) == 4 * 2 * 2 * 2
     ops = [node.op_type for node in proto.graph.node]
     assert ops.count("MatMulInteger") == linear
-    assert ops.count("MatMul") == attention == 4 * 2 * 2 * 2  # q.k and attn.v of self and cross attention stay float
+    # q.k and attn.v of self and cross attention and the exact RoPE rotations stay float
+    assert attention == 4 * 2 * 2 * 2
+    assert ops.count("MatMul") == attention + len(rotations)
     graph = proto.graph
     assert all(v.type.tensor_type.elem_type == TensorProto.FLOAT for v in [*graph.input, *graph.output])
