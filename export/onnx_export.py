@@ -155,12 +155,7 @@ def _bypass_weight_identities(graph: onnx.GraphProto) -> None:
         if node.op_type == "Identity" and node.input[0] in initializers and node.output[0] not in outputs
     }
     kept = [node for node in graph.node if not (node.op_type == "Identity" and node.output[0] in renamed)]
-    for node in kept:
-        for index, name in enumerate(node.input):
-            if name in renamed:
-                node.input[index] = renamed[name]
-    del graph.node[:]
-    graph.node.extend(kept)
+    _replace_nodes(graph, kept, renamed)
 
 
 def _merge_duplicate_constants(graph: onnx.GraphProto) -> None:
@@ -177,6 +172,11 @@ def _merge_duplicate_constants(graph: onnx.GraphProto) -> None:
                 continue
             first_by_value[key] = node.output[0]
         kept.append(node)
+    _replace_nodes(graph, kept, renamed)
+
+
+def _replace_nodes(graph: onnx.GraphProto, kept: list[onnx.NodeProto], renamed: dict[str, str]) -> None:
+    """Make `kept` the graph's nodes, reading each renamed value from its replacement."""
     for node in kept:
         for index, name in enumerate(node.input):
             if name in renamed:
