@@ -11,7 +11,6 @@ loads here is the official network and nothing else.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import pickle
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -21,6 +20,7 @@ import torch
 
 from export.config import STAConfig, apply_overrides, infer_config
 from export.model import STA
+from vista_edge.contract import sha256_file
 from vista_edge.errors import CheckpointError
 
 _SHOWN_KEYS = 3
@@ -38,14 +38,6 @@ class LoadedCheckpoint:
     config: STAConfig
     sha256: str
     source: str
-
-
-def file_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as stream:
-        for block in iter(lambda: stream.read(1 << 22), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _read(path: Path, trust_pickle: bool) -> object:
@@ -149,4 +141,4 @@ def load_checkpoint(
     path = Path(path)
     state, stored_config = _state_dict(_read(path, trust_pickle), path)
     model, config = build_model(state, overrides, str(path), stored_config)
-    return LoadedCheckpoint(model=model, config=config, sha256=file_sha256(path), source=path.name)
+    return LoadedCheckpoint(model=model, config=config, sha256=sha256_file(path), source=path.name)

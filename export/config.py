@@ -46,9 +46,14 @@ class STAConfig:
             if dim <= 0 or dim % HEAD_DIM:
                 raise CheckpointError(f"{name}={dim} is not a positive multiple of {HEAD_DIM}; fix the checkpoint")
         if self.enc_depth < 1 or self.dec_depth < 1:
-            raise CheckpointError(f"depths must be >= 1, got enc {self.enc_depth} dec {self.dec_depth}")
+            raise CheckpointError(
+                f"depths must be >= 1, got enc {self.enc_depth} dec {self.dec_depth}; "
+                "fix the checkpoint config or --override"
+            )
         if len(self.layer_dims) != 4:
-            raise CheckpointError(f"layer_dims needs 4 values, got {self.layer_dims}")
+            raise CheckpointError(
+                f"layer_dims needs 4 values, got {self.layer_dims}; fix the checkpoint config or --override"
+            )
 
     @property
     def enc_num_heads(self) -> int:
@@ -128,6 +133,7 @@ def apply_overrides(config: STAConfig, overrides: Mapping[str, object], source: 
         dim = updated.enc_embed_dim if key.startswith("enc") else updated.dec_embed_dim
         if int(overrides[key]) != dim // HEAD_DIM:  # type: ignore[call-overload]
             raise CheckpointError(
-                f"{source} sets {key}={overrides[key]} but the width {dim} needs {dim // HEAD_DIM} heads of {HEAD_DIM}"
+                f"{source} sets {key}={overrides[key]} but the width {dim} needs {dim // HEAD_DIM} heads "
+                f"of {HEAD_DIM}; drop {key} or set it to {dim // HEAD_DIM}"
             )
     return updated

@@ -22,7 +22,6 @@ import numpy as np
 
 from vista_edge.frontend import PairResult
 
-SCALE_POSE_WEIGHT = 2.0  # official id_pose_conf: the 6 pose dims of a scale edge
 MIN_WEIGHT = 1e-6
 
 
@@ -73,17 +72,6 @@ class ViewRecord:
     first: NodeMaps | None = None
     best_node: int = -1
     best: NodeMaps | None = None
-
-
-@dataclass(frozen=True)
-class PassOutcome:
-    """What one pass did: accepted (nodes added) or rejected, and whether it was a loop edge."""
-
-    i: int
-    j: int
-    accepted: bool
-    pose_conf: float
-    is_loop: bool
 
 
 def sim3_scale(s: float) -> np.ndarray:

@@ -113,10 +113,6 @@ class PoseGraph:
         with self._lock:
             return self._views[validation.node_id("node", node, len(self._poses))]
 
-    def nodes_of_view(self, view: int) -> list[int]:
-        with self._lock:
-            return [n for n, v in enumerate(self._views) if v == view]
-
     def window(self, first_view: int, extra_views: Iterable[int] = ()) -> list[int]:
         """Free set of the official windowed PGO: nodes of views ≥ first_view plus nodes of loop-related views.
 

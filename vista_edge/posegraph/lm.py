@@ -90,11 +90,6 @@ class OptimizeReport:
     num_edges: int
 
 
-def total_cost(world_T_nodes: np.ndarray, edges: factors.EdgeSet, kernel: RobustKernel) -> float:
-    """F = Σₑ ρₑ(sₑ) (ρ = identity on non-loop edges)."""
-    return _Iterate(world_T_nodes, edges, kernel).cost
-
-
 class _Iterate:
     """Poses with what every later step needs from them: node inverses, residuals r, sₑ and F."""
 
