@@ -47,8 +47,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def configure_logging(verbose: bool) -> None:
+    """Warnings of every run, recorded or live, print as `vista-edge: message`; --verbose adds pass decisions."""
+    logging.basicConfig(format=f"{PROGRAM}: %(message)s", level=logging.WARNING)  # other libraries stay quiet
+    logging.getLogger("vista_edge").setLevel(logging.DEBUG if verbose else logging.WARNING)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    configure_logging(args.verbose)
     if wants_live(args):
         from runtime.live.app import run_live
 
@@ -91,8 +98,6 @@ def run(args: argparse.Namespace) -> int:
     from vista_edge.outputs import collect_results, write_output_folder
     from vista_edge.sequence import SequenceRun
 
-    logging.basicConfig(format=f"{PROGRAM}: %(message)s", level=logging.WARNING)  # other libraries stay quiet
-    logging.getLogger("vista_edge").setLevel(logging.DEBUG if args.verbose else logging.WARNING)
     config = load_config(args.config, {"verbose": True} if args.verbose else None)
     source = open_source(args)
     frontend = open_frontend(args.model)
