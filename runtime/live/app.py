@@ -176,6 +176,8 @@ def link_summary(sinks: list[Any]) -> dict:
             "latency_ms_p99": latency.p99_ms,
             "latency_ms_max": latency.max_ms,
         }
+        if hasattr(sink, "link"):  # serial / UDP MAVLink: how often the port went away and came back
+            links[link_label(sink)]["outages"] = sink.link.outages
     return links
 
 
@@ -184,6 +186,7 @@ def live_summary(loop: LiveLoop, source: Any, wall_s: float, stopped_by: str | N
         "frames": loop.stats.frames,
         "poses": loop.stats.poses,
         "lost": loop.stats.lost,
+        "tracked_before_metric_scale": loop.stats.unscaled_frames,
         "pose_rate_hz": loop.stats.poses / wall_s if wall_s > 0 else 0.0,
         "frames_dropped_by_source": getattr(source, "dropped", 0),
         "frames_skipped_by_keyframe_worker": loop.worker.skipped,

@@ -69,7 +69,6 @@ class KeyframeProcess:
         )
         self._process.start()
         child_conn.close()
-        self.processed = 0
         self.skipped = 0
         self._idle = False
         self._ready = False
@@ -110,7 +109,6 @@ class KeyframeProcess:
             with self._lock:
                 if kind == UPDATE:
                     self._updates.append(payload)
-                self.processed += int(self._ready)  # every reply but the first answers a frame
                 self._ready = True
                 self._idle = True
                 self._wake.notify()

@@ -20,7 +20,6 @@ class LatestFrameSlot:
         self._closed = False
         self._error: BaseException | None = None
         self._cond = threading.Condition()
-        self.delivered = 0
         self.dropped = 0
 
     def put(self, frame: Frame) -> None:
@@ -45,8 +44,6 @@ class LatestFrameSlot:
             if frame is None and self._error is not None:
                 error, self._error = self._error, None
                 raise error
-            if frame is not None:
-                self.delivered += 1
             return frame
 
     @property
