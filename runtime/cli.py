@@ -1,4 +1,4 @@
-"""`vista-edge`: run ViSTA-SLAM on recorded or live input, or evaluate a trajectory.
+"""`vista-edge`: run ViSTA-SLAM on recorded or live input, evaluate a trajectory, build a vocabulary.
 
 Subcommands are dispatched on the first word so that `vista-edge --camera /dev/video0`
 (the main job) needs none. Parsing imports nothing heavy; each job imports its own
