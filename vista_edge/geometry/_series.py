@@ -68,39 +68,41 @@ _TINY_SIM = 0.1
 
 
 def sim3_w_coefficients(theta: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(A, B, C) of W(φ, σ) = ∫₀¹ e^{σs} R(sφ) ds; batches mixing tiny and larger |z| are split in two,
-    so that the tiny ones need not run the series to the length the largest argument needs."""
-    theta, sigma = np.broadcast_arrays(np.asarray(theta, dtype=float), np.asarray(sigma, dtype=float))
-    tiny = theta * theta + sigma * sigma < _TINY_SIM * _TINY_SIM
-    if tiny.all() or not tiny.any():
-        return _sim3_w_coefficients(theta, sigma)
-    out = tuple(np.empty(theta.shape) for _ in range(3))
-    for part in (tiny, ~tiny):
-        for target, values in zip(out, _sim3_w_coefficients(theta[part], sigma[part]), strict=True):
-            target[part] = values
-    return out
-
-
-def _sim3_w_coefficients(theta: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(A, B, C) of W(φ, σ) = A·I + B·Ω + C·Ω² = ∫₀¹ e^{σs} R(sφ) ds (Sophus `calcW`).
 
     With z = σ + iθ: A = (e^σ - 1)/σ, B = Im φ₁(z)/θ, C = (A - Re φ₁(z))/θ², φ₁(z) = (e^z - 1)/z.
-    For |z| < 1 the three come from the power series of φ₁ through the exact recurrences
-    z^n = p_n + iθ q_n, σ^n - p_n = θ² u_n (no cancellation at any small θ or σ); otherwise
-    from the closed forms, with the θ → 0 limits in σ where θ vanishes.
+    Arguments are split by |z| (tiny, below SMALL_SIM, above) and each part runs only its own
+    formula: a short power series, a longer one, or the closed forms.
     """
-    theta = np.asarray(theta, dtype=float)
-    sigma = np.asarray(sigma, dtype=float)
+    theta, sigma = np.broadcast_arrays(np.asarray(theta, dtype=float), np.asarray(sigma, dtype=float))
+    r2 = theta * theta + sigma * sigma
+    tiny = r2 < _TINY_SIM * _TINY_SIM
+    series = ~tiny & (r2 < SMALL_SIM * SMALL_SIM)
+    closed = r2 >= SMALL_SIM * SMALL_SIM
+    parts = [
+        (mask, formula) for mask, formula in ((tiny, _w_series), (series, _w_series), (closed, _w_closed)) if mask.any()
+    ]
+    if len(parts) == 1:
+        return parts[0][1](theta, sigma)
+    out = tuple(np.empty(theta.shape) for _ in range(3))
+    for mask, formula in parts:
+        for target, values in zip(out, formula(theta[mask], sigma[mask]), strict=True):
+            target[mask] = values
+    return out
+
+
+def _w_series(theta: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, C) for |z| < 1 from the power series of φ₁ through the exact recurrences
+    z^n = p_n + iθ q_n, σ^n - p_n = θ² u_n (no cancellation at any small θ or σ):
+    A = Σ σ^n/(n+1)!, B = Σ q_n/(n+1)!, C = Σ u_n/(n+1)!, as many terms as the largest |z| needs."""
     t2 = theta * theta
-    # Power series: A = Σ σ^n/(n+1)!, B = Σ q_n/(n+1)!, C = Σ u_n/(n+1)!.
-    p = np.ones_like(theta + sigma)
+    p = np.ones_like(theta)
     q = np.zeros_like(p)
     u = np.zeros_like(p)
     sig_n = np.ones_like(p)
     a_s, b_s, c_s = np.zeros_like(p), np.zeros_like(p), np.zeros_like(p)
-    use_series = t2 + sigma * sigma < SMALL_SIM * SMALL_SIM
-    # Terms needed for the largest |z| the series serves: |z|^n/(n+1)! < 1e-17.
-    radius = float(np.sqrt(np.max(t2 + sigma * sigma, initial=0.0, where=use_series)))
+    # Terms needed for the largest |z|: |z|^n/(n+1)! < 1e-17.
+    radius = float(np.sqrt(np.max(t2 + sigma * sigma, initial=0.0)))
     terms, bound = 1, 1.0
     while terms < _SIM_SERIES_TERMS and bound > 1e-17:
         terms += 1
@@ -113,13 +115,18 @@ def _sim3_w_coefficients(theta: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarr
         c_s = c_s + u / factorial
         p, q, u = sigma * p - t2 * q, p + sigma * q, sigma * u + q
         sig_n = sig_n * sigma
-    # Closed forms (|z| >= 1).
+    return a_s, b_s, c_s
+
+
+def _w_closed(theta: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, C) for |z| >= 1 from the closed forms, with the θ → 0 limits in σ where θ vanishes."""
+    t2 = theta * theta
     tiny_sigma = np.abs(sigma) < 1e-12
     s = _safe(sigma, tiny_sigma)
     a_c = np.where(tiny_sigma, 1.0, np.expm1(s) / s)
     tiny_theta = theta < 1e-8
     th = _safe(theta, tiny_theta)
-    r2 = _safe(t2 + sigma * sigma, use_series)
+    r2 = t2 + sigma * sigma
     es = np.exp(sigma)
     im_phi1 = (es * (sigma * np.sin(th) - th * np.cos(th)) + th) / r2
     re_phi1 = (es * (sigma * np.cos(th) + th * np.sin(th)) - sigma) / r2
@@ -128,13 +135,7 @@ def _sim3_w_coefficients(theta: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarr
     # θ -> 0 with |σ| >= 1: B0 = ∫ s e^{σs} ds, C0 = ∫ s²/2 e^{σs} ds.
     b_zero = ((s - 1.0) * es + 1.0) / (s * s)
     c_zero = (es * (s * s - 2.0 * s + 2.0) - 2.0) / (2.0 * s * s * s)
-    b_c = np.where(tiny_theta, b_zero, b_general)
-    c_c = np.where(tiny_theta, c_zero, c_general)
-    return (
-        np.where(use_series, a_s, a_c),
-        np.where(use_series, b_s, b_c),
-        np.where(use_series, c_s, c_c),
-    )
+    return a_c, np.where(tiny_theta, b_zero, b_general), np.where(tiny_theta, c_zero, c_general)
 
 
 def phi1_and_exp(M: np.ndarray, terms: int = 14) -> tuple[np.ndarray, np.ndarray]:

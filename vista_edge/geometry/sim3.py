@@ -72,19 +72,28 @@ def vee(X: np.ndarray) -> np.ndarray:
     return np.concatenate([X[..., :3, 3], so3.vee(X[..., :3, :3]), sigma[..., None]], axis=-1)
 
 
-def w_matrix(phi: np.ndarray, sigma: np.ndarray) -> np.ndarray:
-    """W(φ, σ) = A·I + B·Ω + C·Ω² (Sophus `calcW`), maps ρ to the translation of exp."""
-    theta = np.linalg.norm(phi, axis=-1)[..., None, None]
-    A, B, C = _series.sim3_w_coefficients(theta, np.asarray(sigma, dtype=float)[..., None, None])
-    Omega = so3.hat(phi)
-    return A * np.eye(3) + B * Omega + C * (Omega @ Omega)
+def _w_apply(phi: np.ndarray, sigma: np.ndarray, v: np.ndarray, inverse: bool = False) -> np.ndarray:
+    """W(φ, σ) v, or W⁻¹ v, on vectors (..., 3) without forming a matrix.
+
+    W⁻¹ lies in the same algebra span{I, Ω, Ω²} (Ω³ = -θ²Ω): W⁻¹ = a·I + b·Ω + c·Ω² with
+    a = 1/A, b = -B/D, c = (B² - P·C)/(A·D), P = A - θ²C, D = P² + θ²B² > 0 — a few scalar
+    operations per tangent instead of a batched 3x3 solve (the pose-graph residual's hot path).
+    """
+    theta2 = np.einsum("...i,...i->...", phi, phi)
+    A, B, C = _series.sim3_w_coefficients(np.sqrt(theta2), np.asarray(sigma, dtype=float))
+    if inverse:
+        P = A - theta2 * C
+        D = P * P + theta2 * B * B
+        A, B, C = 1.0 / A, -B / D, (B * B - P * C) / (A * D)
+    cross = np.cross(phi, v)
+    return A[..., None] * v + B[..., None] * cross + C[..., None] * np.cross(phi, cross)
 
 
 def exp(xi: np.ndarray) -> np.ndarray:
     """Exp: (..., 7) tangent (rho, phi, sigma) -> (..., 4, 4)."""
     xi = np.asarray(xi, dtype=float)
     phi, sigma = xi[..., PHI], xi[..., SIGMA]
-    t = np.einsum("...ij,...j->...i", w_matrix(phi, sigma), xi[..., RHO])
+    t = _w_apply(phi, sigma, xi[..., RHO])
     return from_rotation_translation_scale(so3.exp(phi), t, np.exp(sigma))
 
 
@@ -94,7 +103,7 @@ def log(T: np.ndarray) -> np.ndarray:
     s = scale(T)
     phi = so3.log(T[..., :3, :3] / s[..., None, None])
     sigma = np.log(s)
-    rho = np.linalg.solve(w_matrix(phi, sigma), T[..., :3, 3:4])[..., 0]
+    rho = _w_apply(phi, sigma, T[..., :3, 3], inverse=True)
     return np.concatenate([rho, phi, sigma[..., None]], axis=-1)
 
 

@@ -42,13 +42,16 @@ def _theta(phi: np.ndarray) -> np.ndarray:
 
 
 def exp(phi: np.ndarray) -> np.ndarray:
-    """Rodrigues: R = I + sin θ/θ Ω + (1 - cos θ)/θ² Ω² (Sophus `SO3::exp`)."""
+    """Rodrigues: R = I + sin θ/θ Ω + (1 - cos θ)/θ² Ω² (Sophus `SO3::exp`), with Ω² = φφᵀ - θ²I."""
     phi = np.asarray(phi, dtype=float)
-    theta = _theta(phi)[..., None, None]
-    Omega = hat(phi)
-    return (
-        np.eye(3) + _series.sin_over_theta(theta) * Omega + _series.one_minus_cos_over_theta2(theta) * (Omega @ Omega)
-    )
+    theta2 = np.einsum("...i,...i->...", phi, phi)
+    theta = np.sqrt(theta2)
+    b = _series.one_minus_cos_over_theta2(theta)
+    R = b[..., None, None] * (phi[..., :, None] * phi[..., None, :]) + _series.sin_over_theta(theta)[
+        ..., None, None
+    ] * hat(phi)
+    R += (1.0 - b * theta2)[..., None, None] * np.eye(3)
+    return R
 
 
 def log(R: np.ndarray) -> np.ndarray:
@@ -63,17 +66,22 @@ def log(R: np.ndarray) -> np.ndarray:
     cos_t = np.clip(0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0), -1.0, 1.0)
     theta = np.arctan2(sin_t, cos_t)
     # Regular branch: φ = θ/sin θ · v.
-    scale = 1.0 / _series.sin_over_theta(theta)
-    phi_regular = scale[..., None] * v
-    # Near π: axis from the largest column of the symmetric part.
+    phi = (1.0 / _series.sin_over_theta(theta))[..., None] * v
+    near_pi = cos_t < _NEAR_PI_COS
+    if near_pi.any():
+        phi[near_pi] = _log_near_pi(R[near_pi], v[near_pi], cos_t[near_pi], theta[near_pi])
+    return phi
+
+
+def _log_near_pi(R: np.ndarray, v: np.ndarray, cos_t: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Near π the axis comes from the largest column of the symmetric part, signed by v = sin θ·n."""
     S = 0.5 * (R + np.swapaxes(R, -1, -2)) - cos_t[..., None, None] * np.eye(3)
     k = np.argmax(np.diagonal(S, axis1=-2, axis2=-1), axis=-1)
     column = np.take_along_axis(S, k[..., None, None], axis=-1)[..., 0]
     norm = np.linalg.norm(column, axis=-1, keepdims=True)
     axis = column / np.where(norm > 0, norm, 1.0)
     sign = np.where(np.sum(axis * v, axis=-1, keepdims=True) < 0, -1.0, 1.0)
-    phi_near_pi = theta[..., None] * sign * axis
-    return np.where((cos_t < _NEAR_PI_COS)[..., None], phi_near_pi, phi_regular)
+    return theta[..., None] * sign * axis
 
 
 def inverse(R: np.ndarray) -> np.ndarray:

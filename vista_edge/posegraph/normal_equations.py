@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,8 +33,12 @@ except ImportError:  # pragma: no cover - depends on the installation
 METIS_MIN_UNKNOWNS = 5_000
 
 #: Below this many unknowns CHOLMOD's BLAS runs single-threaded: its threads only spin on small
-#: supernodes, and a robot's few cores are busy tracking (measured: solves 2 ms -> 40 ms with threads).
-THREADED_FACTOR_MIN_UNKNOWNS = 50_000
+#: supernodes (measured: 2 ms solves became 40 ms with threads), and a robot's cores are busy
+#: tracking. Above it the supernodes are big enough to share (3000 views: 0.85 s -> 0.53 s on 2 cores).
+THREADED_FACTOR_MIN_UNKNOWNS = 5_000
+
+#: At most this many BLAS threads for one factorisation (the rest of the machine keeps tracking).
+MAX_FACTOR_THREADS = 4
 
 
 def _openblas_thread_setter():
@@ -46,6 +51,7 @@ def _openblas_thread_setter():
 
 
 _SET_BLAS_THREADS = _openblas_thread_setter() if HAVE_CHOLMOD else None
+_FACTOR_THREADS = max(1, min(MAX_FACTOR_THREADS, len(os.sched_getaffinity(0))))
 
 
 def _blas_threads(count: int) -> None:
@@ -90,13 +96,29 @@ class NormalEquations:
         self._solver = solver
         nc = self._plan.num_core
         n = nc * BLOCK
-        nb = len(self._plan.core_indices)
+        # Core block pattern, its block rows/columns renumbered in a fill-reducing order when
+        # CHOLMOD factorises (`_order`: the scalar unknown at each position of that order).
+        indptr, indices = self._plan.core_indptr, self._plan.core_indices
+        rows = np.repeat(np.arange(nc), np.diff(indptr))
+        block_ids = np.arange(len(indices))
+        self._order = None
+        if solver == "cholmod" and nc > 1:
+            order = _block_ordering(self._plan)
+            rank = np.empty(nc, dtype=np.int64)
+            rank[order] = np.arange(nc)
+            rows, cols = rank[rows], rank[indices]
+            block_ids = np.lexsort((cols, rows))
+            rows, indices = rows[block_ids], cols[block_ids].astype(np.int32)
+            indptr = np.r_[0, np.cumsum(np.bincount(rows, minlength=nc))].astype(np.int32)
+            self._order = (order[:, None] * BLOCK + np.arange(BLOCK)).reshape(-1)
         # CSC storage of the core matrix and where each entry sits in the flat block data.
         position = sp.bsr_matrix(
             (
-                np.arange(1, nb * BLOCK * BLOCK + 1, dtype=float).reshape(nb, BLOCK, BLOCK),
-                self._plan.core_indices,
-                self._plan.core_indptr,
+                (
+                    block_ids[:, None, None] * BLOCK * BLOCK + np.arange(1, BLOCK * BLOCK + 1).reshape(BLOCK, BLOCK)
+                ).astype(float),
+                indices,
+                indptr,
             ),
             shape=(n, n),
         ).tocsc()
@@ -173,10 +195,10 @@ class NormalEquations:
             return
         H = sp.csc_matrix((core.reshape(-1)[self._csc_gather], self._csc_indices, self._csc_indptr), shape=(n, n))
         if self._solver == "cholmod":
-            _blas_threads(2 if n >= THREADED_FACTOR_MIN_UNKNOWNS else 1)
+            _blas_threads(_FACTOR_THREADS if n >= THREADED_FACTOR_MIN_UNKNOWNS else 1)
             try:
                 if self._symbolic is None:
-                    self._symbolic = _analyze(H)
+                    self._symbolic = analyze(H, ordering_method="natural")  # rows already in fill-reducing order
                 self._factor = self._symbolic.cholesky(H).solve_A
             except CholmodError as error:
                 raise SingularSystemError(str(error)) from error
@@ -204,7 +226,11 @@ class NormalEquations:
             valid = core_ids >= 0
             flat = (core_ids[valid, None] * BLOCK + np.arange(BLOCK)).reshape(-1)
             core_rhs -= np.bincount(flat, weights=pushed[valid].reshape(-1), minlength=len(core_rhs))
-        x_core = self._factor(core_rhs)
+        if self._order is None:
+            x_core = self._factor(core_rhs)
+        else:
+            x_core = np.empty_like(core_rhs)
+            x_core[self._order] = self._factor(core_rhs[self._order])
         if not np.all(np.isfinite(x_core)):
             raise SingularSystemError("non-finite step")
         x = np.empty_like(b)
@@ -230,14 +256,24 @@ def _matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
     return (M @ v[..., None])[..., 0]
 
 
-def _analyze(H: sp.csc_matrix):
-    """CHOLMOD symbolic analysis: METIS for large systems (AMD where CHOLMOD was built without it)."""
-    if H.shape[0] > METIS_MIN_UNKNOWNS:
+def _block_ordering(plan) -> np.ndarray:
+    """Fill-reducing order of the core's 7x7 block rows, from CHOLMOD on the block pattern.
+
+    Ordering the node graph instead of the 7x larger scalar one is 3-4x faster and, at 3000
+    views, gives METIS 3 % less fill (every node's 7 unknowns stay together in a supernode).
+    METIS for large systems (AMD where CHOLMOD was built without it, and below METIS_MIN_UNKNOWNS).
+    """
+    nc = plan.num_core
+    pattern = (
+        sp.csc_matrix((np.ones(len(plan.core_indices)), plan.core_indices, plan.core_indptr), shape=(nc, nc))
+        + sp.identity(nc, format="csc") * nc
+    )  # values only need to make the pattern "positive definite"
+    if nc * BLOCK > METIS_MIN_UNKNOWNS:
         try:
-            return analyze(H, ordering_method="metis")
+            return analyze(pattern, ordering_method="metis").P()
         except CholmodError:
             pass
-    return analyze(H, ordering_method="amd")
+    return analyze(pattern, ordering_method="amd").P()
 
 
 def resolve_solver(name: str) -> str:
