@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
+import pytest
 import torch
+from conftest import REPO
 from hypothesis import given
 from hypothesis import strategies as st
 
-from vista_edge.keyframes import FlowKeyframer, StrideKeyframer, stride_keyframe_indices
+from runtime.sources.recorded import open_tum
+from vista_edge.keyframes import _CORNERS, _LK, FlowKeyframer, StrideKeyframer, stride_keyframe_indices
+from vista_edge.preprocess import crop_resize, grey
 
 
 def test_stride_skips_frame_zero() -> None:
@@ -50,3 +55,36 @@ def test_flow_restarts_on_a_textureless_keyframe() -> None:
     flat = np.full((224, 224), 128, np.uint8)
     assert keyframer.is_keyframe(0, flat)
     assert keyframer.is_keyframe(1, flat)  # fewer than 10 corners: every frame re-initialises
+
+
+def _official_flow_decisions(greys: list[np.ndarray], flow_thres: float) -> list[bool]:
+    """The official FlowTracker rule, written plainly: one LK call over all the keyframe's corners."""
+    decisions, keyframe, points = [], None, None
+    for frame in greys:
+        new = keyframe is None or points is None or len(points) < 10
+        if not new:
+            tracked, status, _ = cv2.calcOpticalFlowPyrLK(keyframe, frame, points, None, **_LK)
+            good = status.ravel() == 1
+            new = np.count_nonzero(good) < 10
+            new = new or float(np.mean(np.linalg.norm(tracked[good] - points[good], axis=-1))) > flow_thres
+        if new:
+            keyframe, points = frame, cv2.goodFeaturesToTrack(frame, **_CORNERS)
+        decisions.append(new)
+    return decisions
+
+
+@pytest.fixture(scope="module")
+def sample_greys() -> list[np.ndarray]:
+    return [grey(crop_resize(frame.rgb)) for frame in open_tum(REPO / "samples" / "loop2_short")]
+
+
+@pytest.mark.parametrize("flow_thres", [5.0, 19.0])
+def test_sliced_tracking_selects_the_official_keyframes(sample_greys: list[np.ndarray], flow_thres: float) -> None:
+    # the sample as recorded (~19 px per frame) and slowed down (each of its first 40 frames three times)
+    slow = [frame for frame in sample_greys[:40] for _ in range(3)]
+    for greys in (sample_greys, slow):
+        keyframer = FlowKeyframer(flow_thres)
+        decisions = [keyframer.is_keyframe(k, frame) for k, frame in enumerate(greys)]
+        official = _official_flow_decisions(greys, flow_thres)
+        assert decisions == official
+        assert 0 < sum(official) < len(official)

@@ -6,7 +6,7 @@ from conftest import TINY_A
 from PIL import Image
 
 from vista_edge.errors import InputError
-from vista_edge.preprocess import crop_resize, grey, normalize
+from vista_edge.preprocess import GREY_WEIGHTS, crop_resize, grey, normalize
 
 
 def _rgb(path):
@@ -31,3 +31,12 @@ def test_portrait_and_small_inputs():
         crop_resize(np.zeros((100, 100), np.uint8))
     with pytest.raises(InputError, match="crop_resize"):
         normalize(np.zeros((100, 100, 3), np.uint8))
+
+
+def test_grey_is_the_official_float32_sum_on_every_colour():
+    levels = np.arange(256, dtype=np.uint8)
+    for red in range(0, 256, 32):  # 2^24 colours, 2^21 at a time
+        colours = np.stack(np.meshgrid(levels[red : red + 32], levels, levels, indexing="ij"), -1).reshape(-1, 256, 3)
+        r, g, b = np.moveaxis(colours.astype(np.float32) / np.float32(255.0), -1, 0)
+        official = (GREY_WEIGHTS[0] * r + GREY_WEIGHTS[1] * g + GREY_WEIGHTS[2] * b) * np.float32(255.0)
+        np.testing.assert_array_equal(grey(colours), official.astype(np.uint8))

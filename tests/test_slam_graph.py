@@ -168,6 +168,18 @@ def test_depth_scale_is_the_weighted_least_squares_ratio(seed: int, ratio: float
     assert conf == pytest.approx(np.mean(np.sqrt(conf_n.astype(np.float64) * conf_f)), rel=1e-5)
 
 
+def test_depth_scale_floors_tiny_weights() -> None:
+    rng = np.random.default_rng(3)
+    depth = rng.uniform(1, 3, (224, 224)).astype(np.float32)
+    conf_n = rng.uniform(0, 1e-5, (224, 224)).astype(np.float32)  # most c_n c_f under the 1e-6 floor
+    conf_f = rng.uniform(0, 1, (224, 224)).astype(np.float32)
+    noisy = (depth * rng.uniform(0.5, 1.5, depth.shape)).astype(np.float32)
+    scale, conf = depth_scale(depth, conf_n, noisy, conf_f)
+    w = np.maximum(conf_n.astype(np.float64) * conf_f, 1e-6)
+    assert scale == pytest.approx(np.sum(w * depth * noisy) / np.sum(w * depth * depth), rel=1e-5)
+    assert conf == pytest.approx(np.mean(np.sqrt(conf_n.astype(np.float64) * conf_f)), rel=1e-5)
+
+
 def test_split_sim3_drops_the_scale() -> None:
     sim3 = np.eye(4)
     sim3[:3, :3] = 3.0 * Rotation.from_euler("z", 0.3).as_matrix()

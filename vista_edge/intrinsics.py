@@ -57,7 +57,8 @@ def _focal_sums(views: tuple[tuple[np.ndarray, np.ndarray], ...], *, mask_non_fi
     one, floor = dtype.type(1.0), dtype.type(CONF_FLOOR)
     sums = np.zeros(4)
     for points, conf in views:
-        weights = np.maximum(conf, floor)
+        # network confidences are >= 1: the floored copy is made only when the floor changes a weight
+        weights = conf if conf.min() >= floor else np.maximum(conf, floor)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             inverse_z = np.divide(one, points[..., 2])
             a = np.multiply(points[..., 0], inverse_z)
@@ -65,13 +66,9 @@ def _focal_sums(views: tuple[tuple[np.ndarray, np.ndarray], ...], *, mask_non_fi
             if mask_non_finite:
                 a[~np.isfinite(a)] = 0.0
                 b[~np.isfinite(b)] = 0.0
-            weighted_a = np.multiply(weights, a)
-            weighted_b = np.multiply(weights, b, out=weights)
-            sums += (
-                float((weighted_a @ u).sum()),
-                float(np.vdot(weighted_a, a)),
-                float((v @ weighted_b).sum()),
-                float(np.vdot(weighted_b, b)),
-            )
-        del weights, inverse_z, a, b, weighted_a, weighted_b  # free before the next view allocates
+            weighted = np.multiply(weights, a)
+            sum_au, sum_aa = float((weighted @ u).sum()), float(np.vdot(weighted, a))
+            weighted = np.multiply(weights, b, out=weighted)
+            sums += (sum_au, sum_aa, float((v @ weighted).sum()), float(np.vdot(weighted, b)))
+        del weights, inverse_z, a, b, weighted  # free before the next view allocates
     return sums

@@ -22,6 +22,9 @@ _LK = {
     "criteria": (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01),
 }
 MIN_TRACKED_POINTS = 10
+# Share of the keyframe's points tracked first; relative margin of the early over-threshold decision.
+_FIRST_SLICE = 0.3
+_DECISION_MARGIN = 1.001
 
 
 class Keyframer(Protocol):
@@ -31,7 +34,11 @@ class Keyframer(Protocol):
 
 
 class FlowKeyframer:
-    """The official FlowTracker: LK from the keyframe's corners to the current 224 grey frame."""
+    """The official FlowTracker: LK from the keyframe's corners to the current 224 grey frame.
+
+    LK tracks every point on its own, so `_moved` tracks them in slices and stops once the
+    rule is decided: the official decisions at a fraction of the LK work on a moving camera.
+    """
 
     def __init__(self, flow_thres: float) -> None:
         self.flow_thres = flow_thres
@@ -42,19 +49,63 @@ class FlowKeyframer:
         points = self._keyframe_points
         if self._keyframe_grey is None or points is None or len(points) < MIN_TRACKED_POINTS:
             return self._new_keyframe(grey_u8)
-        tracked, status, _ = cv2.calcOpticalFlowPyrLK(self._keyframe_grey, grey_u8, points, None, **_LK)
-        good = status.ravel() == 1
-        if np.count_nonzero(good) < MIN_TRACKED_POINTS:
-            return self._new_keyframe(grey_u8)
-        displacement = np.linalg.norm(tracked[good] - points[good], axis=-1)
-        if float(np.mean(displacement)) > self.flow_thres:
+        if self._moved(grey_u8, points):
             return self._new_keyframe(grey_u8)
         return False
+
+    def _moved(self, grey_u8: np.ndarray, points: np.ndarray) -> bool:
+        """The official test: fewer than 10 points tracked, or their mean displacement > flow_thres.
+
+        Untracked points can only add displacements >= 0, so once the tracked ones sum to more
+        than flow_thres times every point that may still count, the mean is over the threshold
+        (the margin is far above float32 rounding). With every point tracked, the official mean
+        over the whole arrays decides.
+        """
+        total = len(points)
+        tracked_parts, status_parts = [], []
+        done, good_count, displacement_sum = 0, 0, 0.0
+        end = max(MIN_TRACKED_POINTS, int(total * _FIRST_SLICE))
+        while done < total:
+            end = min(end, total)
+            tracked, status, _ = cv2.calcOpticalFlowPyrLK(self._keyframe_grey, grey_u8, points[done:end], None, **_LK)
+            good = status.ravel() == 1
+            good_count += int(np.count_nonzero(good))
+            displacement_sum += float(_displacement(tracked[good], points[done:end][good]).sum(dtype=np.float64))
+            tracked_parts.append(tracked)
+            status_parts.append(status)
+            done = end
+            bound = _DECISION_MARGIN * self.flow_thres * (good_count + total - done)
+            if good_count >= MIN_TRACKED_POINTS and displacement_sum > bound:
+                return True
+            end = done + _next_slice(displacement_sum, good_count, bound, total - done)
+        good = np.concatenate(status_parts).ravel() == 1
+        if np.count_nonzero(good) < MIN_TRACKED_POINTS:
+            return True
+        displacement = _displacement(np.concatenate(tracked_parts)[good], points[good])
+        return float(np.mean(displacement)) > self.flow_thres
 
     def _new_keyframe(self, grey_u8: np.ndarray) -> bool:
         self._keyframe_grey = grey_u8
         self._keyframe_points = cv2.goodFeaturesToTrack(grey_u8, **_CORNERS)
         return True
+
+
+def _displacement(tracked: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Per-point L2 displacement in float32, as the official computes it."""
+    return np.linalg.norm(tracked - points, axis=-1)
+
+
+def _next_slice(displacement_sum: float, good_count: int, bound: float, remaining: int) -> int:
+    """Points to track next: enough to pass `bound` if they move as the mean so far (+15 %), else all the rest.
+
+    Each LK call rebuilds both pyramids (the Python binding takes no prebuilt ones), so
+    slices are few: 30 % first, then the estimate, which usually decides.
+    """
+    mean = displacement_sum / good_count if good_count else 0.0
+    missing = max(0.0, bound - displacement_sum)
+    if mean * remaining <= missing:
+        return remaining
+    return int(1.15 * missing / mean) + MIN_TRACKED_POINTS
 
 
 class StrideKeyframer:

@@ -100,8 +100,9 @@ def depth_scale(
 
     s = Σ w D_n D_f / Σ w D_n², w = max(c_n c_f, 1e-6); confidence = mean(sqrt(c_n c_f)).
     It runs for every node but a view's first, so the temporaries go to `scratch` (2, H, W)
-    when given (fresh 224x224 buffers cost page faults) and every sum, the mean too, is a
-    float32 BLAS dot product.
+    when given (fresh 224x224 buffers cost page faults), every sum, the mean too, is a float32
+    BLAS dot product, and the floor is applied only where it changes a weight (network
+    confidences are >= 1: a read-only minimum is cheaper than rewriting every weight).
     """
     if scratch is None:
         scratch = np.empty((2, *conf_n.shape), dtype=np.result_type(conf_n, conf_f, depth_n))
@@ -109,7 +110,9 @@ def depth_scale(
     np.multiply(conf_n, conf_f, out=weights)
     np.sqrt(weights, out=root)
     confidence = float(np.vdot(root.ravel(), _ones(root.size, root.dtype))) / root.size
-    np.maximum(weights, weights.dtype.type(MIN_WEIGHT), out=weights)
+    floor = weights.dtype.type(MIN_WEIGHT)
+    if weights.min() < floor:
+        np.maximum(weights, floor, out=weights)
     weighted_n = np.multiply(weights, depth_n, out=weights).ravel()
     scale = float(np.vdot(weighted_n, depth_f.ravel())) / float(np.vdot(weighted_n, depth_n.ravel()))
     return scale, confidence

@@ -17,6 +17,9 @@ EDGE_TRIM = 10
 GREY_WEIGHTS = np.array([0.2989, 0.587, 0.114], dtype=np.float32)
 # Per channel, weight * (level / 255) in float32 for every uint8 level: the exact terms `grey` sums.
 _GREY_TERMS = GREY_WEIGHTS[:, None] * (np.arange(256, dtype=np.float32) / np.float32(255.0))
+# The float32 partial sum red term + green term for every (r, g), at index r + 256 g: a pixel's
+# first two bytes read as one little-endian uint16.
+_RED_GREEN_SUMS = (_GREY_TERMS[0][None, :] + _GREY_TERMS[1][:, None]).ravel()
 
 
 def crop_resize(rgb_u8: np.ndarray) -> np.ndarray:
@@ -57,13 +60,15 @@ def grey(view_u8: np.ndarray) -> np.ndarray:
     """The uint8 grey image the official code feeds to keyframe flow and loop detection.
 
     The official sums w_r r + w_g g + w_b b left to right in float32 on [0, 1] values (a dot
-    product rounds differently); each term is looked up from a 256-entry table of the same
-    float32 products, which is the same arithmetic (checked on all 2^24 colours) at half the cost.
+    product rounds differently). The same float32 terms and partial sums are looked up: r + g
+    from a 65536-entry table indexed by each pixel's (r, g) bytes, then b's term is added: the
+    same arithmetic (checked on all 2^24 colours) in two passes over the image fewer.
     """
     if view_u8.dtype != np.uint8 or view_u8.ndim != 3 or view_u8.shape[2] != 3:
         raise InputError(f"expected an (H, W, 3) uint8 RGB view, got {view_u8.shape} {view_u8.dtype}")
-    luminance = np.take(_GREY_TERMS[0], view_u8[..., 0])
-    luminance += np.take(_GREY_TERMS[1], view_u8[..., 1])
-    luminance += np.take(_GREY_TERMS[2], view_u8[..., 2])
+    flat = np.ascontiguousarray(view_u8).reshape(-1)
+    red_green = np.ndarray((flat.size // 3,), dtype="<u2", buffer=flat, strides=(3,))
+    luminance = np.take(_RED_GREEN_SUMS, red_green)
+    luminance += np.take(_GREY_TERMS[2], flat[2::3])
     luminance *= np.float32(255.0)
-    return luminance.astype(np.uint8)
+    return luminance.astype(np.uint8).reshape(view_u8.shape[:2])
