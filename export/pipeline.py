@@ -1,6 +1,7 @@
 """The export job as a library call: STA model in, verified export folder out.
 
-Stages: trace the three graphs, convert to the requested precision, stamp metadata,
+Stages: trace the three graphs, convert to the requested precision (int8 calibrates the
+point head's static convolutions on the sample pair's PyTorch activations), stamp metadata,
 verify against PyTorch on the sample pair, then move the graphs into place and write
 the manifest last, so a folder with a manifest is always complete and verified. A
 variant that misses its tolerance is not written unless `force` is set.
@@ -17,14 +18,26 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import onnx
+import torch
 
 from export.model import STA
 from export.onnx_export import OPSET, save_graph, stamp_metadata, trace_to_onnx
-from export.precision import convert
+from export.precision import Feeds, convert
+from export.samples import calibration_pairs
 from export.verify import VerifyReport, compare, onnx_outputs, sample_inputs, torch_reference
 from vista_edge import __version__
-from vista_edge.contract import PRECISIONS, ROLES, GraphEntry, Manifest, graph_io, sha256_file, write_manifest
+from vista_edge.contract import (
+    POINT_HEAD,
+    PRECISIONS,
+    ROLES,
+    GraphEntry,
+    Manifest,
+    graph_io,
+    sha256_file,
+    write_manifest,
+)
 from vista_edge.errors import ModelError, OutputError
+from vista_edge.preprocess import normalize
 
 Progress = Callable[[str], None]
 
@@ -85,7 +98,10 @@ def export_model(
         staging = Path(staging_name)
         for role in ROLES:
             with stage(progress, f"export {role} ({request.precision})"):
-                proto = convert(trace_to_onnx(role, model), request.precision)
+                calibration = (
+                    point_head_calibration(model) if role == POINT_HEAD and request.precision == "int8" else ()
+                )
+                proto = convert(trace_to_onnx(role, model), request.precision, calibration)
                 stamp_metadata(proto, draft.graph_metadata(role))
                 onnx.checker.check_model(proto)
                 save_graph(proto, staging / _graph_file(role))
@@ -101,6 +117,24 @@ def export_model(
             manifest = Manifest(request.precision, OPSET, __version__, checkpoint_sha256, config, hashed, verification)
             write_manifest(out, manifest)
     return ExportResult(out, manifest, report)
+
+
+def point_head_calibration(model: STA) -> Feeds:
+    """Point-head inputs of both views of the calibration pairs, for int8's static activation ranges.
+
+    PyTorch's activations stand in for the exported fp32 graphs' (equal within 2e-5).
+    """
+    feeds = []
+    for view_i, view_j in calibration_pairs():
+        image_i, image_j = torch.from_numpy(normalize(view_i)), torch.from_numpy(normalize(view_j))
+        with torch.no_grad():
+            tokens_i, tokens_j = model.encode(image_i), model.encode(image_j)
+            out = model.decode(tokens_i, tokens_j)
+        feeds += [
+            {"tokens": tokens.numpy(), "hidden": hidden.numpy()}
+            for tokens, hidden in ((tokens_i, out.hidden_ij), (tokens_j, out.hidden_ji))
+        ]
+    return feeds
 
 
 def _verify(model: STA, staging: Path, request: ExportRequest, progress: Progress) -> VerifyReport:

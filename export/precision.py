@@ -6,10 +6,16 @@ kept in float32.
 
 int8 (for CPUs): dynamic quantisation of the layers with constant weights (MatMul, and the
 pose MLP's Gemm); the attention q.k and attn.v products stay float, as do RoPE's exact
-sign-permutation MatMuls; activations are quantised per run. The DPT convolutions stay
-fp32: ORT's dynamic ConvInteger measured 6x slower than the fp32 Conv on this CPU, and
-static QDQ int8 (QLinearConv, 2.4x faster) pushed the full-size pointmap error past the
-int8 tolerance (maps 0.25 > 0.2; 0.18 with fp32 convolutions).
+sign-permutation MatMuls; activations are quantised per run. Graphs given calibration
+inputs (the point head) also get static QDQ int8 (per-channel weights, MinMax activation
+ranges) on every Conv outside the final DPT head, which onnxruntime runs as QLinearConv.
+The final head convs (112 and 224 px, feeding exp/conf), the ConvTransposes and the
+encoder's patch embedding stay fp32. Measured on the full-size network: dynamic ConvInteger
+was 6x slower than fp32 Conv on this CPU; static int8 on all 30 convs made the point head
+2.2x faster but its pointmap error alone 0.29 (0.25 chained, limit 0.2); without the three
+head convs it runs in 0.71-0.80x of fp32's time, chained error 0.16 (0.18 with no conv int8).
+Entropy and percentile calibration, symmetric activations and subsets keeping only the
+refinenet or the low-resolution convs were no better for error per ms saved.
 """
 
 from __future__ import annotations
@@ -17,16 +23,28 @@ from __future__ import annotations
 import logging
 import tempfile
 import warnings
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
 import onnx
 from onnxconverter_common import float16
-from onnxruntime.quantization import QuantType, quantize_dynamic
+from onnxruntime.quantization import (
+    CalibrationDataReader,
+    CalibrationMethod,
+    QuantFormat,
+    QuantType,
+    quantize_dynamic,
+    quantize_static,
+)
+from onnxruntime.quantization.shape_inference import quant_pre_process
 
 from export.onnx_export import ROTATE_HALF_PREFIX
 
+Feeds = Sequence[Mapping[str, np.ndarray]]
+
+FP32_CONV_SCOPE = "/dpt/head/"  # the final DPT head's convs (full resolution) keep fp32 under int8
 FP32_OPS = ["LayerNormalization", "Softmax", "Exp", "Sigmoid", "ReduceL2", "Div", "Clip", "Max", "Pow", "Sqrt"]
 
 
@@ -49,8 +67,42 @@ def _quiet_quantiser() -> Iterator[None]:
         root.setLevel(level)
 
 
-def to_int8(proto: onnx.ModelProto) -> onnx.ModelProto:
-    """Dynamic int8 quantisation of constant-weight MatMuls (per output channel)."""
+class _Feeds(CalibrationDataReader):
+    """Calibration inputs in the quantiser's reader protocol (None when exhausted)."""
+
+    def __init__(self, feeds: Feeds) -> None:
+        self._feeds = iter(feeds)
+
+    def get_next(self) -> dict[str, np.ndarray] | None:
+        feed = next(self._feeds, None)
+        return None if feed is None else dict(feed)
+
+
+def static_convs(proto: onnx.ModelProto) -> list[str]:
+    """The Conv nodes that get static int8: all but the final head's."""
+    return [node.name for node in proto.graph.node if node.op_type == "Conv" and FP32_CONV_SCOPE not in node.name]
+
+
+def _quantise_convs(source: Path, target: Path, calibration: Feeds) -> None:
+    """Static QDQ int8 of `static_convs`, activation ranges from the calibration runs."""
+    prepared = source.with_name("prepared.onnx")
+    quant_pre_process(source, prepared, skip_symbolic_shape=True)
+    quantize_static(
+        prepared,
+        target,
+        _Feeds(calibration),
+        quant_format=QuantFormat.QDQ,
+        op_types_to_quantize=["Conv"],
+        nodes_to_quantize=static_convs(onnx.load(prepared, load_external_data=False)),
+        per_channel=True,
+        activation_type=QuantType.QUInt8,
+        weight_type=QuantType.QInt8,
+        calibrate_method=CalibrationMethod.MinMax,
+    )
+
+
+def to_int8(proto: onnx.ModelProto, calibration: Feeds = ()) -> onnx.ModelProto:
+    """Dynamic int8 of constant-weight MatMuls (per output channel); with `calibration`, static int8 convs."""
     exact = [node.name for node in proto.graph.node if node.name.startswith(ROTATE_HALF_PREFIX)]
     with tempfile.TemporaryDirectory(prefix="vista-int8-") as folder:
         source, target = Path(folder) / "fp32.onnx", Path(folder) / "int8.onnx"
@@ -65,12 +117,16 @@ def to_int8(proto: onnx.ModelProto) -> onnx.ModelProto:
                 per_channel=True,
                 extra_options={"MatMulConstBOnly": True},
             )
+            if calibration:
+                source.write_bytes(target.read_bytes())
+                _quantise_convs(source, target, calibration)
         return onnx.load(target)
 
 
-def convert(proto: onnx.ModelProto, precision: str) -> onnx.ModelProto:
+def convert(proto: onnx.ModelProto, precision: str, calibration: Feeds = ()) -> onnx.ModelProto:
+    """`calibration`: sample inputs of this graph, used by int8 for static activation ranges."""
     if precision == "fp16":
         return to_fp16(proto)
     if precision == "int8":
-        return to_int8(proto)
+        return to_int8(proto, calibration)
     return proto

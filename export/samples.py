@@ -23,5 +23,11 @@ def _view(shift: float, zoom: float) -> np.ndarray:
 
 
 def sample_pair() -> tuple[np.ndarray, np.ndarray]:
-    """Two (224, 224, 3) uint8 RGB views with overlap."""
+    """Two (224, 224, 3) uint8 RGB views with overlap: the verification pair."""
     return _view(0.0, 1.0), _view(12.0, 0.94)
+
+
+def calibration_pairs() -> list[tuple[np.ndarray, np.ndarray]]:
+    """Other overlapping views of the same field, for int8's activation ranges: calibrating on
+    the verification pair itself would make the export check judge int8 on the data it was fitted to."""
+    return [(_view(-30.0, 1.08), _view(-18.0, 1.0)), (_view(40.0, 0.9), _view(55.0, 0.86))]

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import numpy as np
 import onnx
+import onnxruntime as ort
 import pytest
 from onnx import TensorProto
 
 from export.checkpoint import build_model
 from export.model import STA
 from export.onnx_export import ROTATE_HALF_PREFIX, trace_to_onnx
-from export.precision import FP32_OPS, convert
+from export.pipeline import point_head_calibration
+from export.precision import FP32_CONV_SCOPE, FP32_OPS, convert
 from export.tiny import tiny_state_dict
 
 
@@ -67,3 +70,25 @@ def test_int8_quantises_weight_matmuls_only(decoder_fp32: onnx.ModelProto) -> No
     assert ops.count("MatMul") == attention + len(rotations)
     graph = proto.graph
     assert all(v.type.tensor_type.elem_type == TensorProto.FLOAT for v in [*graph.input, *graph.output])
+
+
+def test_int8_point_head_quantises_convs_outside_the_final_head(tiny_model: STA) -> None:
+    fp32 = trace_to_onnx("point_head", tiny_model)
+    feeds = point_head_calibration(tiny_model)
+    proto = convert(fp32, "int8", feeds)
+    graph = proto.graph
+    produced_by = {out: node.op_type for node in graph.node for out in node.output}
+    convs = [node for node in graph.node if node.op_type in ("Conv", "ConvTranspose")]
+    head = [node for node in convs if FP32_CONV_SCOPE in node.name or node.op_type == "ConvTranspose"]
+    # the final head's 3 convs and the 2 ConvTransposes keep fp32 weights; the other 25 convs read int8 ones
+    assert len(convs) == 32 and len(head) == 5
+    for node in convs:
+        dequantised = produced_by.get(node.input[1]) == "DequantizeLinear"
+        assert dequantised == (node not in head), node.name
+    assert all(v.type.tensor_type.elem_type == TensorProto.FLOAT for v in [*graph.input, *graph.output])
+    session = ort.InferenceSession(proto.SerializeToString(), providers=["CPUExecutionProvider"])
+    reference = ort.InferenceSession(fp32.SerializeToString(), providers=["CPUExecutionProvider"])
+    pts3d, _ = session.run(None, feeds[0])
+    expected, _ = reference.run(None, feeds[0])
+    # the tiny head alone measured 5% of the pointmap scale off fp32
+    assert np.abs(pts3d - expected).max() <= 0.1 * np.abs(expected).max()
