@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vista_edge.geometry import sim3
-from vista_edge.posegraph import LMParams, PoseGraph, RobustKernel, StopReason, factors
+from vista_edge.posegraph import LMParams, PoseGraph, RobustKernel, StopReason, factors, rows
 from vista_edge.posegraph.normal_equations import HAVE_CHOLMOD, NormalEquations, resolve_solver
 from vista_edge.posegraph.synthetic import NOISE_FREE, GraphNoise, make_graph
 
@@ -225,3 +225,27 @@ def test_eliminating_pass_nodes_solves_the_same_normal_equations(linear_solver, 
             assert system.num_core < 0.35 * len(free)
         else:
             assert system.num_core == len(free)
+
+
+def test_threaded_row_work_gives_the_serial_result_bit_for_bit(monkeypatch):
+    """Splitting residuals, Jacobians, Schur terms and updates over threads changes no digit."""
+    synthetic = make_graph(60, seed=14)
+    serial, threaded = synthetic.build(), synthetic.build()
+    monkeypatch.setattr(rows, "PARALLEL_MIN_ROWS", 1_000_000)
+    serial_report = serial.optimize(rel_cost_tol=1e-9)
+    monkeypatch.setattr(rows, "PARALLEL_MIN_ROWS", 1)
+    monkeypatch.setattr(rows, "WORKERS", 3)
+    threaded_report = threaded.optimize(rel_cost_tol=1e-9)
+    assert threaded_report.cost_after == serial_report.cost_after
+    assert threaded_report.iterations == serial_report.iterations
+    np.testing.assert_array_equal(threaded.poses(), serial.poses())
+
+
+def test_map_rows_covers_every_row_once_and_keeps_tuples(monkeypatch):
+    monkeypatch.setattr(rows, "PARALLEL_MIN_ROWS", 1)
+    monkeypatch.setattr(rows, "WORKERS", 3)
+    values = np.arange(10.0)
+    doubled, squared = rows.map_rows(lambda r: (2 * values[r], values[r] ** 2), len(values))
+    np.testing.assert_array_equal(doubled, 2 * values)
+    np.testing.assert_array_equal(squared, values**2)
+    np.testing.assert_array_equal(rows.map_rows(lambda r: values[r] + 1, len(values)), values + 1)

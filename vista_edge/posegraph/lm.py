@@ -15,6 +15,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from enum import StrEnum
+from functools import partial
 
 import numpy as np
 
@@ -23,6 +24,7 @@ from vista_edge.geometry import sim3
 from vista_edge.posegraph import factors
 from vista_edge.posegraph.normal_equations import HAVE_CHOLMOD, NormalEquations, SingularSystemError, resolve_solver
 from vista_edge.posegraph.robust import RobustKernel
+from vista_edge.posegraph.rows import map_rows
 
 
 class StopReason(StrEnum):
@@ -96,7 +98,7 @@ class _Iterate:
     def __init__(self, world_T_nodes: np.ndarray, edges: factors.EdgeSet, kernel: RobustKernel) -> None:
         self.poses = world_T_nodes
         self.inverses = sim3.inverse(world_T_nodes)
-        self.r = factors.residuals(world_T_nodes, edges, self.inverses)
+        self.r = map_rows(lambda rows: factors.residuals(world_T_nodes, edges.subset(rows), self.inverses), len(edges))
         self.s = factors.squared_norms(self.r, edges.weight)
         self.cost = float(np.sum(np.where(edges.loop, kernel.rho(self.s), self.s)))
 
@@ -117,21 +119,31 @@ class _Linearization:
         self._b_inv = at.inverses[edges.b]
         self._blocks = None
         if with_blocks:
-            jacobian_b = factors.jacobians_b(self._r, self._b_inv)
-            edge_gradients = np.einsum("eji,ej->ei", jacobian_b, self._weight * at.r)
-            self._assemble(jacobian_b)
+            edge_gradients, edge_blocks = map_rows(self._linearize_rows, len(edges))
+            self._blocks = system.blocks(edge_blocks)
         else:
-            edge_gradients = factors.gradients_b(at.r, self._weight * at.r, self._b_inv)
+            edge_gradients = map_rows(
+                lambda rows: factors.gradients_b(at.r[rows], self._weight[rows] * at.r[rows], self._b_inv[rows]),
+                len(edges),
+            )
         self.g = system.gradient(edge_gradients)
 
-    def _assemble(self, jacobian_b: np.ndarray) -> None:
-        weighted = self._weight[:, :, None] * jacobian_b
-        self._blocks = self._system.blocks(np.swapaxes(jacobian_b, 1, 2) @ weighted)
+    def _linearize_rows(self, rows: slice) -> tuple[np.ndarray, np.ndarray]:
+        """Per-edge gradients J_bᵀ(w∘r) and normal blocks J_bᵀ W J_b of the edges in `rows`."""
+        jacobian_b = factors.jacobians_b(self._r[rows], self._b_inv[rows])
+        weight = self._weight[rows]
+        edge_gradients = np.einsum("eji,ej->ei", jacobian_b, weight * self._r[rows])
+        return edge_gradients, np.swapaxes(jacobian_b, 1, 2) @ (weight[:, :, None] * jacobian_b)
 
     def blocks(self):
         if self._blocks is None:
-            self._assemble(factors.jacobians_b(self._r, self._b_inv))
+            self._blocks = self._system.blocks(map_rows(self._linearize_rows, len(self._r))[1])
         return self._blocks
+
+
+def _left_update(steps: np.ndarray, world_T_free: np.ndarray, rows: slice) -> np.ndarray:
+    """N ← Exp(δ)·N for the free nodes in `rows`."""
+    return sim3.exp(steps[rows]) @ world_T_free[rows]
 
 
 def levenberg_marquardt(
@@ -198,7 +210,8 @@ def levenberg_marquardt(
                 if np.max(np.abs(delta)) <= params.step_tol:
                     return poses, report(StopReason.CONVERGED_STEP)
                 candidate = poses.copy()
-                candidate[free_ids] = sim3.exp(delta.reshape(-1, 7)) @ poses[free_ids]
+                update = partial(_left_update, delta.reshape(-1, 7), poses[free_ids])
+                candidate[free_ids] = map_rows(update, len(free_ids))
                 trial = _Iterate(candidate, edges, kernel)
                 new_cost = trial.cost
                 if np.isfinite(new_cost) and new_cost < cost:

@@ -13,14 +13,17 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
-import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from vista_edge.posegraph.elimination import BLOCK, CORE_SLOTS, plan_elimination
+from vista_edge.posegraph.rows import WORKERS, map_rows
 
 try:  # optional: supernodal Cholesky, several times faster on large graphs
     from sksparse.cholmod import CholmodError, analyze
@@ -34,11 +37,9 @@ METIS_MIN_UNKNOWNS = 5_000
 
 #: Below this many unknowns CHOLMOD's BLAS runs single-threaded: its threads only spin on small
 #: supernodes (measured: 2 ms solves became 40 ms with threads), and a robot's cores are busy
-#: tracking. Above it the supernodes are big enough to share (3000 views: 0.85 s -> 0.53 s on 2 cores).
+#: tracking. Above it the supernodes are big enough to share (3000 views, 2 cores: factorisation
+#: 0.85 s -> 0.53 s, solve 20 ms -> 14 ms).
 THREADED_FACTOR_MIN_UNKNOWNS = 5_000
-
-#: At most this many BLAS threads for one factorisation (the rest of the machine keeps tracking).
-MAX_FACTOR_THREADS = 4
 
 
 def _openblas_thread_setter():
@@ -51,12 +52,21 @@ def _openblas_thread_setter():
 
 
 _SET_BLAS_THREADS = _openblas_thread_setter() if HAVE_CHOLMOD else None
-_FACTOR_THREADS = max(1, min(MAX_FACTOR_THREADS, len(os.sched_getaffinity(0))))
 
 
 def _blas_threads(count: int) -> None:
     if _SET_BLAS_THREADS is not None:
         _SET_BLAS_THREADS(count)
+
+
+@contextmanager
+def _blas_threads_for(unknowns: int) -> Iterator[None]:
+    """CHOLMOD's BLAS on WORKERS threads while a large system is factorised or solved, else on one."""
+    _blas_threads(WORKERS if unknowns >= THREADED_FACTOR_MIN_UNKNOWNS else 1)
+    try:
+        yield
+    finally:
+        _blas_threads(1)
 
 
 class SingularSystemError(Exception):
@@ -176,34 +186,23 @@ class NormalEquations:
         core = core.reshape(len(core), BLOCK * BLOCK)
         self._condensed = []
         for group, K in zip(plan.groups, assembled.elements, strict=True):
-            p = group.m * BLOCK
-            A = K[:, :, :p] + _batched_diag(damping[group.nodes].reshape(len(group), p))
-            try:
-                np.linalg.cholesky(A)  # positive definiteness check (H_PP⁻¹ below)
-            except np.linalg.LinAlgError as error:
-                raise SingularSystemError(str(error)) from error
-            inverse = np.linalg.inv(A)
-            coupling = np.ascontiguousarray(K[:, :, p:])
-            schur = -(np.swapaxes(coupling, 1, 2) @ (inverse @ coupling))
-            schur = schur.reshape(len(group), CORE_SLOTS, BLOCK, CORE_SLOTS, BLOCK).transpose(0, 1, 3, 2, 4)
-            core += group.schur_to_core @ schur.reshape(-1, BLOCK * BLOCK)
+            local_damping = damping[group.nodes].reshape(len(group), group.m * BLOCK)
+            inverse, coupling, schur = map_rows(partial(_condense, K, local_damping), len(group))
+            core += group.schur_to_core @ schur
             self._condensed.append(_Condensed(inverse, coupling))
-        self._factor = None
         n = plan.num_core * BLOCK
         if n == 0:
             self._factor = lambda rhs: rhs
             return
         H = sp.csc_matrix((core.reshape(-1)[self._csc_gather], self._csc_indices, self._csc_indptr), shape=(n, n))
         if self._solver == "cholmod":
-            _blas_threads(_FACTOR_THREADS if n >= THREADED_FACTOR_MIN_UNKNOWNS else 1)
             try:
-                if self._symbolic is None:
-                    self._symbolic = analyze(H, ordering_method="natural")  # rows already in fill-reducing order
-                self._factor = self._symbolic.cholesky(H).solve_A
+                with _blas_threads_for(n):
+                    if self._symbolic is None:
+                        self._symbolic = analyze(H, ordering_method="natural")  # rows already in fill-reducing order
+                    self._factor = self._symbolic.cholesky(H).solve_A
             except CholmodError as error:
                 raise SingularSystemError(str(error)) from error
-            finally:
-                _blas_threads(1)
         else:
             try:
                 lu = spla.splu(H, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
@@ -220,17 +219,17 @@ class NormalEquations:
         for group, condensed in zip(plan.groups, self._condensed, strict=True):
             b_local = b[group.nodes].reshape(len(group), -1)
             local_rhs.append(b_local)
-            y = _matvec(condensed.inverse, b_local)
-            pushed = _matvec(np.swapaxes(condensed.coupling, 1, 2), y).reshape(-1, BLOCK)
+            pushed = map_rows(partial(_pushed_to_core, condensed, b_local), len(group)).reshape(-1, BLOCK)
             core_ids = group.core.reshape(-1)
             valid = core_ids >= 0
             flat = (core_ids[valid, None] * BLOCK + np.arange(BLOCK)).reshape(-1)
             core_rhs -= np.bincount(flat, weights=pushed[valid].reshape(-1), minlength=len(core_rhs))
-        if self._order is None:
-            x_core = self._factor(core_rhs)
-        else:
-            x_core = np.empty_like(core_rhs)
-            x_core[self._order] = self._factor(core_rhs[self._order])
+        with _blas_threads_for(len(core_rhs)):
+            if self._order is None:
+                x_core = self._factor(core_rhs)
+            else:
+                x_core = np.empty_like(core_rhs)
+                x_core[self._order] = self._factor(core_rhs[self._order])
         if not np.all(np.isfinite(x_core)):
             raise SingularSystemError("non-finite step")
         x = np.empty_like(b)
@@ -238,9 +237,37 @@ class NormalEquations:
         padded = np.vstack([x_core.reshape(-1, BLOCK), np.zeros((1, BLOCK))])  # index -1 = no neighbour
         for group, condensed, b_local in zip(plan.groups, self._condensed, local_rhs, strict=True):
             neighbours = padded[group.core].reshape(len(group), -1)
-            x_local = _matvec(condensed.inverse, b_local - _matvec(condensed.coupling, neighbours))
+            x_local = map_rows(partial(_back_substituted, condensed, b_local, neighbours), len(group))
             x[group.nodes] = x_local.reshape(len(group), group.m, BLOCK)
         return x.reshape(-1)
+
+
+def _pushed_to_core(condensed: _Condensed, b_local: np.ndarray, rows: slice) -> np.ndarray:
+    """H_CP H_PP⁻¹ b_P of the groups in `rows`: what eliminating them moves onto the core's rhs."""
+    y = _matvec(condensed.inverse[rows], b_local[rows])
+    return _matvec(np.swapaxes(condensed.coupling[rows], 1, 2), y)
+
+
+def _back_substituted(condensed: _Condensed, b_local: np.ndarray, neighbours: np.ndarray, rows: slice) -> np.ndarray:
+    """x_P = H_PP⁻¹ (b_P - H_PC x_C) of the groups in `rows`, from their core neighbours' x_C."""
+    return _matvec(condensed.inverse[rows], b_local[rows] - _matvec(condensed.coupling[rows], neighbours[rows]))
+
+
+def _condense(K: np.ndarray, damping: np.ndarray, rows: slice) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For the groups in `rows` of K = [H_PP, H_PC] (G, p, p + 14) and their damping (G, p): H_PP⁻¹
+    (damped), H_PC and the Schur terms -H_CP H_PP⁻¹ H_PC in core-block layout (4 per group, 49)."""
+    K, damping = K[rows], damping[rows]
+    p = damping.shape[1]
+    A = K[:, :, :p] + _batched_diag(damping)
+    try:
+        np.linalg.cholesky(A)  # positive definiteness check (H_PP⁻¹ below)
+    except np.linalg.LinAlgError as error:
+        raise SingularSystemError(str(error)) from error
+    inverse = np.linalg.inv(A)
+    coupling = np.ascontiguousarray(K[:, :, p:])
+    schur = -(np.swapaxes(coupling, 1, 2) @ (inverse @ coupling))
+    schur = schur.reshape(len(K), CORE_SLOTS, BLOCK, CORE_SLOTS, BLOCK).transpose(0, 1, 3, 2, 4)
+    return inverse, coupling, schur.reshape(-1, BLOCK * BLOCK)
 
 
 def _batched_diag(values: np.ndarray) -> np.ndarray:
