@@ -5,8 +5,9 @@ factorising (see `elimination`): at 3000 views only the ~15 % "core" unknowns re
 Cholesky. All index maps are built once per problem; each iteration sums the per-edge 7x7
 blocks with sparse ±1 scatter matrices, condenses the small dense groups in one batch, and
 gathers the core blocks straight into CSC storage. CHOLMOD (scikit-sparse, optional extra
-`cholmod`) reuses one symbolic analysis across iterations; without it SciPy's SuperLU
-factorises the core with a minimum-degree ordering.
+`cholmod`) gets the core with its block rows already in a fill-reducing order of the node graph
+and reuses one symbolic analysis across iterations; without it SciPy's SuperLU factorises the
+core with a minimum-degree ordering. Large systems use several cores (see `rows`).
 """
 
 from __future__ import annotations
