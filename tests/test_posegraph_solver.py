@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import multiprocessing
+import threading
+
 import numpy as np
 import pytest
 
@@ -249,3 +252,22 @@ def test_map_rows_covers_every_row_once_and_keeps_tuples(monkeypatch):
     np.testing.assert_array_equal(doubled, 2 * values)
     np.testing.assert_array_equal(squared, values**2)
     np.testing.assert_array_equal(rows.map_rows(lambda r: values[r] + 1, len(values)), values + 1)
+
+
+def test_a_forked_child_gets_its_own_row_threads(monkeypatch):
+    """The live runtime forks its keyframe process; a pool inherited without threads would hang."""
+    monkeypatch.setattr(rows, "PARALLEL_MIN_ROWS", 1)
+    monkeypatch.setattr(rows, "WORKERS", 2)
+    rows._pool.cache_clear()
+    barrier = threading.Barrier(2)
+    list(rows._pool().map(lambda _: barrier.wait(timeout=10), range(2)))  # both threads alive, now idle
+    context = multiprocessing.get_context("fork")
+    with context.Pool(1) as child:
+        result = child.apply_async(_row_sum_in_child)
+        assert result.get(timeout=30) == 28.0
+
+
+def _row_sum_in_child() -> float:
+    rows.PARALLEL_MIN_ROWS = 1
+    values = np.arange(8.0)
+    return float(rows.map_rows(lambda r: values[r], len(values)).sum())

@@ -30,6 +30,11 @@ def _pool() -> ThreadPoolExecutor:
     return ThreadPoolExecutor(max_workers=WORKERS, thread_name_prefix="vista-pgo")
 
 
+# A forked child (the live runtime's keyframe process) inherits the pool without its threads:
+# it must make its own, or its first large optimisation would wait forever.
+os.register_at_fork(after_in_child=_pool.cache_clear)
+
+
 def map_rows(work: Callable[[slice], np.ndarray | tuple[np.ndarray, ...]], rows: int):
     """`work` on contiguous row ranges covering range(rows), results concatenated along axis 0.
 
