@@ -1,7 +1,8 @@
 """The export job as a library call: STA model in, verified export folder out.
 
 Stages: trace the three graphs, convert to the requested precision (int8 calibrates the
-point head's static convolutions on the sample pair's PyTorch activations), stamp metadata,
+point head's static convolutions on PyTorch activations of the calibration pairs, not the
+verification pair), stamp metadata,
 verify against PyTorch on the sample pair, then move the graphs into place and write
 the manifest last, so a folder with a manifest is always complete and verified. A
 variant that misses its tolerance is not written unless `force` is set.

@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from vista_edge.posegraph.elimination import BLOCK, CORE_SLOTS, plan_elimination
+from vista_edge.posegraph.elimination import BLOCK, CORE_SLOTS, EliminationPlan, plan_elimination
 from vista_edge.posegraph.rows import WORKERS, map_rows
 
 try:  # optional: supernodal Cholesky, several times faster on large graphs
@@ -185,7 +185,7 @@ class NormalEquations:
         core = assembled.core_blocks.copy()
         core[plan.core_diagonal_blocks[:, None], lanes, lanes] += damping[plan.core_nodes]
         core = core.reshape(len(core), BLOCK * BLOCK)
-        self._condensed = []
+        self._condensed, self._factor = [], None  # nothing stale survives a failed factorisation
         for group, K in zip(plan.groups, assembled.elements, strict=True):
             local_damping = damping[group.nodes].reshape(len(group), group.m * BLOCK)
             inverse, coupling, schur = map_rows(partial(_condense, K, local_damping), len(group))
@@ -284,7 +284,7 @@ def _matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
     return (M @ v[..., None])[..., 0]
 
 
-def _block_ordering(plan) -> np.ndarray:
+def _block_ordering(plan: EliminationPlan) -> np.ndarray:
     """Fill-reducing order of the core's 7x7 block rows, from CHOLMOD on the block pattern.
 
     Ordering the node graph instead of the 7x larger scalar one is 3-4x faster and, at 3000
