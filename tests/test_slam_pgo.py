@@ -98,9 +98,60 @@ def test_windowed_pgo_keeps_loop_nodes_free(recording) -> None:
 
 def test_background_pgo_matches_the_synchronous_result(recording) -> None:
     sync = _run(14, pgo_every=4)
-    background = _run(14, pgo_every=4, bg=True)
-    assert background.stats().pgo_runs >= 2
+    config = {"keyframe_detection": "stride", "stride": 1, "loop_closure": False, "pgo_every": 4}
+    background = Slam(ExactFrontend(14), config, total_frames=14, background_pgo=True)
+    for rgb, stamp in frames(14):
+        background.step(rgb, stamp)
+        background.pgo.wait()  # each windowed run is merged before the next frame
+    assert background.stats().pgo_runs == 3  # runs during the sequence, not only the final full one
+    background.finish()
     assert np.allclose(sync.trajectory()[1], background.trajectory()[1], atol=1e-6)
+
+
+def test_a_refused_background_pgo_is_retried_and_counted_only_when_merged(recording, monkeypatch) -> None:
+    """A PGO due while the worker is busy is not reported as done: it starts once the worker is free."""
+    import threading
+
+    from vista_edge.posegraph import async_optimizer
+
+    release, submitted = threading.Event(), []
+
+    def slow(snapshot, params):
+        submitted.append(int(snapshot.free.sum()))
+        release.wait(10.0)
+        return async_optimizer.optimize_snapshot.__wrapped__(snapshot, params)
+
+    slow.__wrapped__ = async_optimizer.optimize_snapshot
+    monkeypatch.setattr(async_optimizer, "optimize_snapshot", slow)
+    config = {"keyframe_detection": "stride", "stride": 1, "loop_closure": False, "pgo_every": 2}
+    slam = Slam(ExactFrontend(8), config, total_frames=8, background_pgo=True)
+    slam.loop_detector = FixedLoops({})
+    for rgb, stamp in list(frames(8))[:5]:  # runs due at views 2 and 4: the second finds the first still running
+        slam.step(rgb, stamp)
+    assert len(submitted) == 1 and slam.stats().pgo_runs == 0 and slam.stats().loops_merged == 0
+    release.set()
+    slam.pgo.wait()
+    assert slam.stats().pgo_runs == 1
+    rgb, stamp = list(frames(8))[5]
+    slam.step(rgb, stamp)  # the refused run starts now
+    slam.pgo.wait()
+    assert len(submitted) == 2 and slam.stats().pgo_runs == 2
+    slam.finish()
+
+
+def test_loops_count_as_merged_only_with_the_pgo_result_that_covers_them(recording) -> None:
+    config = {"keyframe_detection": "stride", "stride": 1, "loop_closure": False, "pgo_every": 5}
+    slam = Slam(ExactFrontend(12), config, total_frames=12, background_pgo=True)
+    slam.loop_detector = FixedLoops({6: [1]})
+    merged_after = []
+    for rgb, stamp in frames(12):
+        slam.step(rgb, stamp)
+        slam.pgo.wait()
+        merged_after.append(slam.stats().loops_merged)
+    assert slam.stats().loops_accepted == 1
+    # the loop (6, 1) is accepted at view 6 (frame 7); the PGO that covers it runs at view 9 (frame 10)
+    assert merged_after == [0] * 10 + [1, 1]
+    slam.finish()
 
 
 def test_pgo_false_never_builds_a_backend(recording) -> None:

@@ -3,7 +3,8 @@
 Synchronous runs optimise the backend and copy the poses back at once. Background runs
 (live mode) hand a snapshot to `vista_edge.posegraph.AsyncOptimizer`'s worker thread; the
 pipeline keeps adding keyframes meanwhile, and `merge_finished()` at the next step folds the
-result in (nodes added meanwhile move rigidly with the node they hang from).
+result in (nodes added meanwhile move rigidly with the node they hang from). A run is counted,
+and the loop edges it covered are reported (`loops_merged`), only when its result is merged.
 """
 
 from __future__ import annotations
@@ -22,8 +23,12 @@ class PgoScheduler:
         self.runs = 0
         self.last_seconds = 0.0
         self.edges_at_last_full_run = 0
+        self.loops_merged = 0  # loop edges accepted before the newest merged run started
         self._async: Any = None
         self._started = 0.0
+        self._loops_submitted = 0
+        self._full_submitted = False
+        self._edges_submitted = 0
         if background and graph.backend is not None:
             from vista_edge.posegraph import AsyncOptimizer
 
@@ -33,43 +38,50 @@ class PgoScheduler:
     def busy(self) -> bool:
         return self._async is not None and self._async.busy
 
-    def run(self, free_nodes: list[int] | None) -> None:
-        """Optimise the free nodes (None = all); in background mode only start it (skipped if one runs)."""
+    def run(self, free_nodes: list[int] | None, *, loops: int = 0) -> bool:
+        """Optimise the free nodes (None = all); in background mode only start it.
+
+        `loops` is the count of loop edges in the graph now. Returns False when nothing
+        started because a background run is still going (the caller retries later).
+        """
         backend = self.graph.backend
         if backend is None:
-            return
+            return False
         edges = self.graph.edge_count
         free = None if free_nodes is None else self.graph.backend_ids(free_nodes)
         if self._async is not None:
-            if self._async.submit(free):
-                self._started = time.perf_counter()
-                if free_nodes is None:
-                    self.edges_at_last_full_run = edges
-            return
+            if not self._async.submit(free):
+                return False
+            self._started = time.perf_counter()
+            self._loops_submitted, self._full_submitted, self._edges_submitted = loops, free_nodes is None, edges
+            return True
         start = time.perf_counter()
         backend.optimize(free=free)
         self.graph.pull_poses()
-        self._finished(start, full=free_nodes is None, edges=edges)
+        self._loops_submitted, self._full_submitted, self._edges_submitted = loops, free_nodes is None, edges
+        self._finished(start)
+        return True
 
-    def _finished(self, start: float, *, full: bool, edges: int) -> None:
+    def _finished(self, start: float) -> None:
         self.last_seconds = time.perf_counter() - start
         self.runs += 1
-        if full:
-            self.edges_at_last_full_run = edges
+        self.loops_merged = max(self.loops_merged, self._loops_submitted)
+        if self._full_submitted:
+            self.edges_at_last_full_run = self._edges_submitted
 
     def merge_finished(self) -> bool:
         """Fold in a finished background run; True when poses changed."""
         if self._async is None or self._async.poll() is None:
             return False
         self.graph.pull_poses()
-        self._finished(self._started, full=False, edges=self.edges_at_last_full_run)
+        self._finished(self._started)
         return True
 
     def wait(self) -> None:
         """Block until a background run has finished and merged."""
         if self._async is not None and self._async.wait() is not None:
             self.graph.pull_poses()
-            self._finished(self._started, full=False, edges=self.edges_at_last_full_run)
+            self._finished(self._started)
 
     def close(self) -> None:
         """Stop the worker thread (after merging a running optimisation)."""

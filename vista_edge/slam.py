@@ -12,17 +12,22 @@ with the point head skipped), loop candidates verified by the same test, PGO eve
 `pgo_every` keyframes on the last 2·pgo_every views plus every node of loop-related views
 (the official code forgets those unless verbose), and a full PGO in `finish()`.
 
-For live use (`runtime.live`), `step()` returns a small `StepResult`, `keyframe(v)` gives
-one keyframe's image, depth, K and Sim(3) pose, and `Slam(..., background_pgo=True)` runs
-every PGO in a worker thread (`vista_edge.pgo_worker`): `step()` never waits for it, the
-optimised poses are merged at the first `step()` after it finished.
+For live use (`runtime.live`), `Slam(..., live=True)` changes three things. A keyframe's
+`step()` does only what tracking needs first — encode it and run its pass with the newest
+keyframe, which gives its pointmap — and queues the rest (the other neighbour passes, loop
+passes, PGO) as units that `run_deferred()` runs one at a time, so the caller can put the next
+keyframe's anchor before them; and there is no `max_view_num` cap. With `background_pgo=True`
+every PGO runs in a worker thread (`vista_edge.pgo_worker`): nothing waits for it, the optimised poses are merged at the
+first `step()` or `run_deferred()` after it finished, and `stats().loops_merged` counts the loop
+edges a merged result covered. `keyframe(v)` gives one keyframe's image, depth, K and Sim(3) pose.
 """
 
 from __future__ import annotations
 
 import functools
 import logging
-from collections.abc import Mapping
+from collections import deque
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -101,6 +106,8 @@ class SlamStats:
     loops_rejected: int
     passes_rejected: int
     pgo_runs: int
+    loops_merged: int
+    deferred_units: int
     last_pgo_seconds: float
     stage_seconds: Mapping[str, float]
 
@@ -114,7 +121,9 @@ class Slam:
 
     `config` is a `SlamConfig` or a dict of official keys overriding the defaults.
     `total_frames` (recorded input) lets `stride` keyframing cap at `max_view_num` as the
-    official does. `retrieval` replaces the loop retrieval chosen by `vocab_path`.
+    official does. `retrieval` replaces the loop retrieval chosen by `vocab_path`. `live`: see
+    the module docstring (anchor pass first, deferred units, no cap); `background_pgo` runs
+    every PGO in a worker thread.
     """
 
     def __init__(
@@ -124,9 +133,11 @@ class Slam:
         *,
         total_frames: int | None = None,
         retrieval: object | None = None,
+        live: bool = False,
         background_pgo: bool = False,
     ) -> None:
         self.config = coerce_config(config)
+        self.live = live
         self.frontend = frontend
         self.timer = StageTimer()
         self.keyframer = self._make_keyframer(total_frames)
@@ -137,6 +148,9 @@ class Slam:
             intrinsics_window=self.config.neighbor_edge_num + 1,
         )
         self.pgo = PgoScheduler(self.graph, background=background_pgo)
+        self._deferred: deque[tuple[int, Callable[[], None]]] = deque()  # (view, unit) in order
+        self._unit_running = False  # a unit interrupted by Ctrl-C leaves its keyframe incomplete
+        self._pgo_due = False  # a PGO was due but the background worker was still busy
         self._encoded: list[EncodedView] = []
         self._images: list[np.ndarray] = []
         self._greys: list[np.ndarray] = []
@@ -155,7 +169,8 @@ class Slam:
 
     def _make_keyframer(self, total_frames: int | None) -> Keyframer:
         if self.config.keyframe_detection == "stride":
-            return StrideKeyframer(self.config.stride, total_frames, self.config.max_view_num)
+            cap = None if self.live else self.config.max_view_num
+            return StrideKeyframer(self.config.stride, total_frames, cap)
         return FlowKeyframer(self.config.flow_thres)
 
     def _make_loop_detector(self, retrieval: object | None) -> object:
@@ -183,10 +198,14 @@ class Slam:
     # -- the pipeline -------------------------------------------------------------------------
 
     def step(self, frame_rgb_u8: np.ndarray, timestamp: float) -> StepResult:
-        """Feed one raw (H, W, 3) uint8 RGB frame; returns what happened."""
+        """Feed one raw (H, W, 3) uint8 RGB frame; returns what happened.
+
+        Recorded mode finishes the keyframe (all passes, loops, PGO) here; live mode leaves
+        all but its first pass to `run_deferred()`.
+        """
         frame_index = self._frames
         self._frames += 1
-        merged = self.pgo.merge_finished()
+        merged = self._merge_and_retry_pgo()
         if self._stopped:
             return StepResult(frame_index, False, None, self._latest_pose(), merged, stopped=True)
         with self.timer.stage("load"):  # preprocessing and keyframe selection
@@ -196,19 +215,46 @@ class Slam:
         if not is_keyframe:
             return StepResult(frame_index, False, None, self._latest_pose(), merged)
         view_id = self._add_keyframe(view, grey_view, float(timestamp), frame_index)
-        optimized = merged
-        if self.graph.view_count % self.config.pgo_every == 0:
-            optimized = self._optimize(full=False) or optimized
+        if self.live:
+            return StepResult(frame_index, True, view_id, self._latest_pose(), merged)
+        while self._deferred:
+            merged = self.run_deferred() or merged
         if self.graph.view_count > self.config.max_view_num:
             if self.config.keyframe_detection == "flow_stride":
                 log.warning("more than max_view_num=%d keyframes: restarting in stride mode", self.config.max_view_num)
-                return StepResult(frame_index, True, view_id, self._latest_pose(), optimized, needs_stride_restart=True)
+                return StepResult(frame_index, True, view_id, self._latest_pose(), merged, needs_stride_restart=True)
             log.warning("max_view_num=%d keyframes reached: stopping (raise max_view_num)", self.config.max_view_num)
-            optimized = self._optimize(full=False) or optimized
+            merged = self._optimize(full=False) or merged
             self._stopped = True
-        return StepResult(frame_index, True, view_id, self._latest_pose(), optimized, stopped=self._stopped)
+        return StepResult(frame_index, True, view_id, self._latest_pose(), merged, stopped=self._stopped)
+
+    def run_deferred(self) -> bool:
+        """Run the oldest queued unit of keyframe work (a pass, loop search, PGO); True when poses changed."""
+        merged = self._merge_and_retry_pgo()
+        if not self._deferred:
+            return merged
+        view, unit = self._deferred.popleft()
+        self._unit_running = True
+        unit()
+        self._unit_running = False
+        if not any(v == view for v, _ in self._deferred):
+            self._complete = max(self._complete, view + 1)
+        return self._merge_and_retry_pgo() or merged
+
+    @property
+    def deferred_units(self) -> int:
+        """Units of keyframe work queued behind the anchor passes (0 in recorded mode between steps)."""
+        return len(self._deferred)
+
+    def _merge_and_retry_pgo(self) -> bool:
+        """Fold in a finished background PGO; start one that was refused while the worker was busy."""
+        merged = self.pgo.merge_finished()
+        if self._pgo_due and not self.pgo.busy:
+            self._optimize(full=False)
+        return merged
 
     def _add_keyframe(self, view: np.ndarray, grey_view: np.ndarray, timestamp: float, frame_index: int) -> int:
+        """Encode the keyframe and run its first pass now; queue its other passes, loops and PGO."""
         if self._timestamps and timestamp <= self._timestamps[-1]:
             timestamp = np.nextafter(self._timestamps[-1], np.inf)  # keep keyframe times strictly increasing
         with self.timer.stage("encoder"):
@@ -220,17 +266,27 @@ class Slam:
         self._greys.append(grey_view)
         self._timestamps.append(timestamp)
         self._frame_indices.append(frame_index)
-        farthest = max(0, i - self.config.neighbor_edge_num)
-        for j in range(farthest, i):
-            self._connect(i, j)
+        partners = list(range(max(0, i - self.config.neighbor_edge_num), i))
+        if self.live:
+            partners.reverse()  # the newest keyframe first: its pass gives tracking the new pointmap
+        if partners:
+            self._connect(i, partners[0])
+        for j in partners[1:]:
+            self._deferred.append((i, functools.partial(self._connect, i, j)))
         if self.loop_detector is not None:
-            with self.timer.stage("loop_detection"):
-                self.loop_detector.add_keyframe(i, grey_view, encoded)
-                candidates = self.loop_detector.candidates(i)
-            for j in candidates[: self.config.loop_edge_num]:
-                self._connect(i, j)
-        self._complete = i + 1
+            self._deferred.append((i, functools.partial(self._close_loops, i, grey_view, encoded)))
+        if self.graph.view_count % self.config.pgo_every == 0:
+            self._deferred.append((i, functools.partial(self._optimize, full=False)))
+        if not self._deferred:
+            self._complete = i + 1
         return i
+
+    def _close_loops(self, i: int, grey_view: np.ndarray, encoded: EncodedView) -> None:
+        with self.timer.stage("loop_detection"):
+            self.loop_detector.add_keyframe(i, grey_view, encoded)
+            candidates = self.loop_detector.candidates(i)
+        for j in candidates[: self.config.loop_edge_num]:
+            self._connect(i, j)
 
     def _connect(self, i: int, j: int) -> bool:
         """One two-view pass (i, j), i > j; adds it to the graph unless rejected."""
@@ -259,7 +315,11 @@ class Slam:
         return True
 
     def _optimize(self, *, full: bool) -> bool:
-        """Windowed (or full) PGO; False when `pgo: false` or nothing to optimise."""
+        """Windowed (or full) PGO; False when `pgo: false`, nothing to optimise, or the worker is busy.
+
+        A background run refused because one is still running is retried at the next step,
+        and the loop views stay in its window until a run that includes them has started.
+        """
         if not self.config.pgo or not self.graph.node_views:
             return False
         free = None
@@ -268,12 +328,21 @@ class Slam:
             if first_view > 0:
                 free = self.graph.window_nodes(first_view, self._loop_views)
         with self.timer.stage("optimisation"):
-            self.pgo.run(free)
-        self._loop_views.clear()
-        return True
+            started = self.pgo.run(free, loops=self._loops_accepted)
+        self._pgo_due = not started
+        if started:
+            self._loop_views.clear()
+        return started
 
     def finish(self) -> None:
-        """End of the sequence: wait for a background PGO, then one full PGO (official force_pgo)."""
+        """End of the sequence: the queued work, then one full PGO (official force_pgo).
+
+        A unit cut short by Ctrl-C leaves its keyframe out and drops the queue behind it.
+        """
+        if self._unit_running:
+            self._deferred.clear()
+        while self._deferred:
+            self.run_deferred()
         self.pgo.wait()
         if self.graph.edge_count > self.pgo.edges_at_last_full_run or self._loop_views:
             self._optimize(full=True)
@@ -331,6 +400,8 @@ class Slam:
             loops_rejected=self._loops_rejected,
             passes_rejected=self._passes_rejected,
             pgo_runs=self.pgo.runs,
+            loops_merged=self.pgo.loops_merged,
+            deferred_units=len(self._deferred),
             last_pgo_seconds=self.pgo.last_seconds,
             stage_seconds={stage: self.timer.seconds(stage) for stage in STAGES},
         )
