@@ -1,8 +1,11 @@
 """`vista-edge --tum DIR -o out/`: the main run command on recorded input (live options dispatch to runtime.live).
 
-Parsing imports nothing heavy; `run(args)` opens the input first (a typo fails before the
-model loads), then the frontend, runs the pipeline with a progress line, and writes the
-output folder — also after Ctrl-C, with everything computed so far.
+Parsing imports nothing heavy. `main` checks the output folder first (recorded and live runs:
+not writable, a file, too little space or an earlier run fail before any frame is read);
+`run(args)` opens the input (a typo fails before the model loads), then the frontend, runs
+the pipeline with a progress line and writes the output folder. A stop signal (SIGINT, SIGTERM,
+SIGHUP) at any phase ends the frames; the final PGO runs and everything computed is written.
+A second signal abandons that PGO; the folder is still written complete (`vista_edge.stop`).
 """
 
 from __future__ import annotations
@@ -16,8 +19,10 @@ from pathlib import Path
 from typing import Any
 
 from runtime.live.options import add_live_arguments, wants_live
-from vista_edge.entry import EXIT_INTERRUPTED
 from vista_edge.errors import InputError
+from vista_edge.output_folder import prepare_output_folder
+from vista_edge.phases import announce
+from vista_edge.stop import stop_signals
 
 PROGRAM = "vista-edge"
 REPO_MODELS = Path(__file__).resolve().parents[1] / "models"
@@ -37,6 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     inputs.add_argument("--tum", metavar="DIR", help="a TUM RGB-D sequence folder (rgb.txt)")
     inputs.add_argument("--euroc", metavar="DIR", help="a EuRoC MAV sequence folder (mav0/cam0)")
     parser.add_argument("-o", "--output", metavar="DIR", default="out", help="output folder (default: out)")
+    parser.add_argument("--overwrite", action="store_true", help="replace an earlier run in the output folder")
     parser.add_argument(
         "--config", metavar="PRESET|YAML", default=None, help="default, 7scenes, tumrgbd, live or a YAML file"
     )
@@ -56,10 +62,13 @@ def configure_logging(verbose: bool) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     configure_logging(args.verbose)
+    announce(PROGRAM, "start")
+    prepare_output_folder(args.output, overwrite=args.overwrite)
     if wants_live(args):
         from runtime.live.app import run_live
 
-        return run_live(args)
+        with stop_signals().raising():  # the live loop installs its own stop handling
+            return run_live(args)
     return run(args)
 
 
@@ -93,38 +102,50 @@ def open_frontend(model: str | None, threads: int | None = None) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
+    """The recorded run; returns 0, or 130 when a SIGINT stopped it."""
     from runtime.progress import ProgressLine
     from vista_edge.config import load_config
     from vista_edge.outputs import collect_results, write_output_folder
     from vista_edge.sequence import SequenceRun
 
+    signals = stop_signals()
     config = load_config(args.config, {"verbose": True} if args.verbose else None)
     source = open_source(args)
+    announce(PROGRAM, "model")
     frontend = open_frontend(args.model)
     total = source.expected_frames()
     progress = ProgressLine(total, enabled=not args.quiet)
 
     def frames() -> Any:
-        return ((frame.rgb, frame.timestamp_s) for frame in source)
+        for frame in source:
+            if signals.requested:
+                progress.close()
+                print(f"{PROGRAM}: {signals.first}: stopping, writing what was computed so far", file=sys.stderr)
+                return
+            yield frame.rgb, frame.timestamp_s
 
-    sequence = SequenceRun(frontend, config, frames, total_frames=total, on_step=progress.update)
+    def on_step(slam: Any, result: Any) -> None:
+        if result.frame_index == 0:
+            announce(PROGRAM, "frames")
+        progress.update(slam, result)
+
+    sequence = SequenceRun(frontend, config, frames, total_frames=total, on_step=on_step)
     start = time.perf_counter()
-    interrupted = False
     try:
-        sequence.run()
-    except KeyboardInterrupt:
-        interrupted = True
-        progress.close()
-        print(f"{PROGRAM}: interrupted: optimising and writing what was computed so far", file=sys.stderr)
-        sequence.slam.finish()
+        sequence.process_frames()
     finally:
         source.close()
     progress.close()
-    slam = sequence.slam
+    abandoned = final_pgo(sequence.slam)
     wall = time.perf_counter() - start
-    summary = run_summary(slam, wall, interrupted, sequence.restarted_in_stride, args)
+    slam = sequence.slam
+    summary = run_summary(slam, wall, signals.first is not None, sequence.restarted_in_stride, args)
+    summary["stopped_by"] = signals.first or "end of input"
+    summary["final_pgo_abandoned"] = abandoned
     names = source.view_names() if hasattr(source, "view_names") else []
-    write_output_folder(collect_results(slam, names, summary), args.output)
+    announce(PROGRAM, "write")
+    write_output_folder(collect_results(slam, names, summary), args.output)  # stop signals wait for it
+    announce(PROGRAM, "done")
     if not args.quiet:
         stats = slam.stats()
         print(
@@ -132,7 +153,21 @@ def run(args: argparse.Namespace) -> int:
             f"{wall:.1f} s -> {args.output}/",
             file=sys.stderr,
         )
-    return EXIT_INTERRUPTED if interrupted else 0
+    return signals.exit_code
+
+
+def final_pgo(slam: Any) -> bool:
+    """The full PGO at the end; True when a second stop signal abandoned it (poses as before it)."""
+    from vista_edge.stop import Abandoned
+
+    try:
+        with stop_signals().abandonable():
+            announce(PROGRAM, "final-pgo")
+            slam.finish()
+    except Abandoned:
+        print(f"{PROGRAM}: second stop: final PGO abandoned, writing the poses from before it", file=sys.stderr)
+        return True
+    return False
 
 
 def run_summary(slam: Any, wall: float, interrupted: bool, restarted: bool, args: argparse.Namespace) -> dict:

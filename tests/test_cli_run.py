@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -60,13 +62,15 @@ def test_ctrl_c_still_writes_what_was_computed(short_tum: Path, tmp_path: Path, 
     real_open = recorded.open_tum
 
     class Interrupting:
+        """Sends the process a real SIGINT when frame 6 is read: the run stops at the next frame boundary."""
+
         def __init__(self, source) -> None:
             self.source = source
 
         def __iter__(self):
             for frame in self.source:
                 if frame.seq == 6:
-                    raise KeyboardInterrupt
+                    os.kill(os.getpid(), signal.SIGINT)
                 yield frame
 
         def __getattr__(self, name):

@@ -1,11 +1,19 @@
-"""Shared entry-point wrapper: known errors become one stderr line and exit code 2."""
+"""Shared entry-point wrapper: known errors become one stderr line and exit code 2; stops end cleanly.
+
+The stop signals are taken over first (`vista_edge.stop`), before any heavy import, so a
+signal during start-up is recorded instead of killing the process or vanishing in an import.
+SIGXFSZ is ignored so that a file-size limit (`ulimit -f`) makes a write fail with EFBIG, which
+the writers report as one line, instead of killing the process mid-write.
+"""
 
 from __future__ import annotations
 
+import signal
 import sys
 from collections.abc import Callable, Sequence
 
 from vista_edge.errors import VistaEdgeError
+from vista_edge.stop import Stopped, reset_stop_signals
 
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130
@@ -13,11 +21,19 @@ EXIT_INTERRUPTED = 130
 
 def run_entry_point(program: str, main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None) -> int:
     """Run `main(argv)`; print a `VistaEdgeError` as `program: error: message` and return 2."""
+    signals = reset_stop_signals().install()
+    previous_xfsz = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     try:
         return main(argv)
     except VistaEdgeError as err:
         print(f"{program}: error: {err}", file=sys.stderr)
         return EXIT_USER_ERROR
+    except Stopped as stop:
+        print(f"{program}: stopped by {stop.name}", file=sys.stderr)
+        return stop.exit_code
     except KeyboardInterrupt:
         print(f"{program}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    finally:
+        signals.uninstall()
+        signal.signal(signal.SIGXFSZ, previous_xfsz)

@@ -6,17 +6,16 @@
     pointcloud.ply (conf > point_conf_thres, coloured)    trajectory_tum.txt    summary.json
     trajectory.png (x-y, loop edges in red)
 
-Every file is written to a temporary name in the folder and renamed into place, so a
-reader (or a crash mid-write) never sees half a file.
+The files are built in a hidden staging folder beside the output folder and published in one
+rename, so a reader (or a stop, a crash, a full disk mid-write) sees the previous state or the
+complete new one. On a full disk the small files come first and are kept.
 """
 
 from __future__ import annotations
 
 import io
-import json
 import logging
 import os
-import tempfile
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,14 +23,17 @@ from typing import IO, Any
 
 import numpy as np
 
+from vista_edge import json_safe
 from vista_edge.errors import OutputError
 from vista_edge.formats.tum import write_tum
+from vista_edge.output_folder import describe_os_error
 from vista_edge.pointcloud import world_points, write_ply
+from vista_edge.staging import publish, staged_folder
 from vista_edge.trajectory import Trajectory
 
 log = logging.getLogger("vista_edge.outputs")
 IMAGE_SIZE = 224
-FILE_MODE = 0o644  # mkstemp creates 0600; results are meant to be shared
+FILE_MODE = 0o644  # whatever the umask: results are meant to be shared
 
 
 @dataclass(frozen=True)
@@ -90,18 +92,51 @@ def collect_results(slam: Any, view_names: list[str], summary: Mapping[str, Any]
     )
 
 
+# Written first, so that a full disk costs the large files, not the trajectory.
+SMALL_FILES = (
+    "trajectory_tum.txt",
+    "summary.json",
+    "trajectory.npy",
+    "scales.npy",
+    "intrinsics.npy",
+    "view_graph.npz",
+    "trajectory.png",
+)
+LARGE_FILES = ("depths.npy", "confs.npz", "pointcloud.ply")
+
+
 def write_output_folder(results: RunResults, folder: str | Path) -> list[Path]:
-    """Write every output file into `folder` (created); returns the written paths."""
+    """Write every output file into `folder` (created); returns the written paths.
+
+    The files are built in a staging folder beside `folder` and published together (see
+    `vista_edge.staging`). A file that fails (disk full, file-size limit) is left out, the others
+    are still published, and one `OutputError` names what is missing.
+    """
     root = Path(folder)
     try:
-        root.mkdir(parents=True, exist_ok=True)
+        root.parent.mkdir(parents=True, exist_ok=True)
+        with staged_folder(root) as staging:
+            written, failed = _write_all(_writers(results), staging)
+            publish(staging, root)
     except OSError as err:
-        raise OutputError(f"cannot create output folder {root} ({err.strerror}): choose a writable -o DIR") from None
+        raise OutputError(
+            f"cannot write the output folder {root} ({describe_os_error(err)}): choose a writable -o DIR"
+        ) from None
+    if failed:
+        names = ", ".join(failed)
+        reason = describe_os_error(next(iter(failed.values())))
+        kept = ", ".join(written) or "nothing"
+        raise OutputError(f"could not write {names} in {root} ({reason}); kept {kept}: free some space and run again")
+    return [root / name for name in written]
+
+
+def _writers(results: RunResults) -> dict[str, Callable[[IO[bytes]], None]]:
+    """File name -> writer, in the order of SMALL_FILES then LARGE_FILES."""
     writers: dict[str, Callable[[IO[bytes]], None]] = {
+        "trajectory_tum.txt": lambda f: _write_tum_bytes(f, results),
+        "summary.json": lambda f: f.write(json_safe.dumps(dict(results.summary)).encode("utf-8")),
         "trajectory.npy": lambda f: np.save(f, results.world_T_cam.astype(np.float32)),
         "scales.npy": lambda f: np.save(f, results.scales.astype(np.float32)),
-        "depths.npy": lambda f: np.save(f, results.depths.astype(np.float32)),
-        "confs.npz": lambda f: np.savez(f, confs=results.confs.astype(np.float32), thres=results.point_conf_thres),
         "intrinsics.npy": lambda f: np.save(f, results.intrinsics.astype(np.float32)),
         "view_graph.npz": lambda f: np.savez(
             f,
@@ -109,15 +144,33 @@ def write_output_folder(results: RunResults, folder: str | Path) -> list[Path]:
             loop_min_dist=results.loop_dist_min,
             view_names=np.array(results.view_names, dtype=str),
         ),
-        "pointcloud.ply": lambda f: write_ply(f, *_points(results)),
-        "trajectory_tum.txt": lambda f: _write_tum_bytes(f, results),
-        "summary.json": lambda f: f.write((json.dumps(dict(results.summary), indent=2) + "\n").encode("utf-8")),
     }
-    written = [_atomic_write(root / name, writer) for name, writer in writers.items()]
     plot = _plot_png(results)
     if plot is not None:
-        written.append(_atomic_write(root / "trajectory.png", lambda f: f.write(plot)))
-    return written
+        writers["trajectory.png"] = lambda f: f.write(plot)
+    writers["depths.npy"] = lambda f: np.save(f, results.depths.astype(np.float32))
+    writers["confs.npz"] = lambda f: np.savez(f, confs=results.confs.astype(np.float32), thres=results.point_conf_thres)
+    writers["pointcloud.ply"] = lambda f: write_ply(f, *_points(results))
+    return {name: writers[name] for name in (*SMALL_FILES, *LARGE_FILES) if name in writers}
+
+
+def _write_all(
+    writers: Mapping[str, Callable[[IO[bytes]], None]], staging: Path
+) -> tuple[list[str], dict[str, OSError]]:
+    """Write each file into `staging`; a failed one is removed and reported, the rest go on."""
+    written: list[str] = []
+    failed: dict[str, OSError] = {}
+    for name, writer in writers.items():
+        path = staging / name
+        try:
+            with open(path, "wb") as handle:
+                writer(handle)
+            os.chmod(path, FILE_MODE)
+            written.append(name)
+        except OSError as err:
+            path.unlink(missing_ok=True)
+            failed[name] = err
+    return written, failed
 
 
 def _points(results: RunResults) -> tuple[np.ndarray, np.ndarray]:
@@ -137,23 +190,6 @@ def _write_tum_bytes(handle: IO[bytes], results: RunResults) -> None:
     if len(results.timestamps):
         write_tum(Trajectory(results.timestamps, results.world_T_cam), text)
     handle.write(text.getvalue().encode("utf-8"))
-
-
-def _atomic_write(path: Path, writer: Callable[[IO[bytes]], None]) -> Path:
-    """Write to a temporary file beside `path`, then rename it over `path`."""
-    try:
-        fd, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as handle:
-                writer(handle)
-            os.chmod(temporary, FILE_MODE)
-            os.replace(temporary, path)
-        except BaseException:
-            Path(temporary).unlink(missing_ok=True)
-            raise
-    except OSError as err:
-        raise OutputError(f"cannot write {path} ({err.strerror}): check free space and permissions") from None
-    return path
 
 
 def _plot_png(results: RunResults) -> bytes | None:

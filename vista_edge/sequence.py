@@ -51,10 +51,15 @@ class SequenceRun:
 
     def run(self) -> Slam:
         """Process every frame, then `finish()`; returns the final `Slam`."""
+        self.process_frames()
+        self.slam.finish()
+        return self.slam
+
+    def process_frames(self) -> Slam:
+        """Process every frame without the final PGO (the CLI runs that where a second stop may cut it)."""
         while not self._one_pass():
             self.restarted_in_stride = True
             self.slam = self._new_slam(self.config.replace(keyframe_detection="stride"))
-        self.slam.finish()
         return self.slam
 
     def _one_pass(self) -> bool:

@@ -1,0 +1,27 @@
+"""JSON that every parser accepts: NaN and infinities become null.
+
+Python's `json.dumps` writes `NaN` and `Infinity`, which `JSON.parse` and most other readers
+reject; a summary with no data (no pose sent, an empty run) must still load.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+
+def finite(value: Any) -> Any:
+    """`value` with every non-finite float (also inside dicts, lists, tuples) replaced by None."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {key: finite(item) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite(item) for item in value]
+    return value
+
+
+def dumps(value: Any, *, indent: int | None = 2) -> str:
+    """Strict JSON text of `value` (non-finite floats as null), newline-terminated."""
+    return json.dumps(finite(value), indent=indent, allow_nan=False) + "\n"
