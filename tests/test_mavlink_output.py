@@ -1,4 +1,4 @@
-"""MAVLink output decoded by pymavlink over UDP loopback and a pty pair (serial)."""
+"""MAVLink output decoded by pymavlink over UDP and TCP loopback and a pty pair (serial)."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import pytest
 from live_helpers import fd_reader, flight_controller_packets, free_udp_port, make_sample, socket_reader
 from pymavlink.dialects.v20 import common as mavlink2
 
+from runtime.outputs import mavlink
 from runtime.outputs.link import parse_endpoint
 from runtime.outputs.mavlink import GpsOrigin, MavlinkConfig, MavlinkOutput
 from vista_edge.errors import LinkError
@@ -179,13 +180,161 @@ def test_unplugged_serial_port_is_reopened(capsys):
         ("/dev/ttyACM0", "serial"),
         ("udpout:10.0.0.2:14550", "udpout"),
         ("udpin::14550", "udpin"),
+        ("tcp:127.0.0.1:5760", "tcp"),
+        ("tcpin:0.0.0.0:5770", "tcpin"),
     ],
 )
 def test_endpoint_parsing(text, kind):
     assert parse_endpoint(text).kind == kind
 
 
-@pytest.mark.parametrize("text", ["udpout:host", "udpout:host:99999", "/dev/ttyUSB0:fast", "tcp:1.2.3.4:5760"])
+@pytest.mark.parametrize("text", ["udpout:host", "udpout:host:99999", "/dev/ttyUSB0:fast", "tcp:1.2.3.4", "tcpin::0"])
 def test_bad_endpoints_are_link_errors(text):
     with pytest.raises(LinkError, match="use /dev/ttyUSB0:921600"):
         parse_endpoint(text)
+
+
+def connect_as_flight_controller(sock, *, system=7, component=1, autopilot=mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA):
+    """Wait for our first heartbeat, answer with the vehicle's; returns (encoder, our address)."""
+    sock.settimeout(2.0)
+    _, our_address = sock.recvfrom(65535)
+    fc = mavlink2.MAVLink(None, srcSystem=system, srcComponent=component)
+    sock.sendto(fc.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, autopilot, 0, 0, 4).pack(fc), our_address)
+    return fc, our_address
+
+
+@pytest.mark.parametrize(
+    ("component", "vehicle_type", "autopilot", "taken"),
+    [
+        (1, mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, True),
+        (1, mavlink2.MAV_TYPE_FIXED_WING, mavlink2.MAV_AUTOPILOT_PX4, True),
+        (mavlink2.MAV_COMP_ID_CAMERA, mavlink2.MAV_TYPE_CAMERA, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, False),
+        (mavlink2.MAV_COMP_ID_GIMBAL, mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, False),
+        (1, mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, False),
+        (1, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, False),
+    ],
+)
+def test_only_the_autopilot_component_is_the_flight_controller(component, vehicle_type, autopilot, taken):
+    fc = mavlink2.MAVLink(None, srcSystem=9, srcComponent=component)
+    heartbeat = fc.heartbeat_encode(vehicle_type, autopilot, 0, 0, 4)
+    heartbeat.pack(fc)
+    assert mavlink.is_flight_controller(heartbeat) is taken
+
+
+def test_a_camera_heartbeat_does_not_steal_the_target(udp_pair):
+    sock, port = udp_pair
+    output = MavlinkOutput(MavlinkConfig(parse_endpoint(f"udpout:127.0.0.1:{port}")))
+    _, address = connect_as_flight_controller(sock, system=7)
+    camera = mavlink2.MAVLink(None, srcSystem=8, srcComponent=mavlink2.MAV_COMP_ID_CAMERA)
+    beat = camera.heartbeat_encode(mavlink2.MAV_TYPE_CAMERA, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 4)
+    sock.sendto(beat.pack(camera), address)
+    socket_reader(sock).pump(0.3)
+    output.close()
+    assert output.state.target_system == 7
+    assert output.state.autopilot == mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA
+
+
+def test_timesync_reply_is_addressed_to_the_requester(udp_pair):
+    sock, port = udp_pair
+    output = MavlinkOutput(MavlinkConfig(parse_endpoint(f"udpout:127.0.0.1:{port}")))
+    fc, address = connect_as_flight_controller(sock, system=7, component=1)
+    reader = socket_reader(sock)
+    sock.sendto(fc.timesync_encode(0, 987_654).pack(fc), address)
+    reader.pump(0.4)
+    output.close()
+    replies = [m for m in reader.of_type("TIMESYNC") if m.ts1 == 987_654]
+    assert len(replies) == 1 and replies[0].tc1 > 0
+    payload = replies[0].get_msgbuf()[10:-2]  # MAVLink 2 as sent: 10-byte header, 2-byte checksum
+    assert payload[16:18] == bytes([7, 1])  # target_system, target_component extension fields
+
+
+def test_attitude_and_distance_sensor_are_requested_until_they_arrive(udp_pair, monkeypatch):
+    monkeypatch.setattr(mavlink, "HEARTBEAT_PERIOD_S", 0.1)
+    sock, port = udp_pair
+    output = MavlinkOutput(MavlinkConfig(parse_endpoint(f"udpout:127.0.0.1:{port}")))
+    fc, address = connect_as_flight_controller(sock, system=7)
+    reader = socket_reader(sock)
+
+    def interval_requests() -> list:
+        commands = reader.of_type("COMMAND_LONG")
+        return [m for m in commands if m.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL]
+
+    end = time.monotonic() + 1.5
+    while time.monotonic() < end:  # the FC streams ATTITUDE once asked; it has no rangefinder
+        if any(m.param1 == mavlink2.MAVLINK_MSG_ID_ATTITUDE for m in interval_requests()):
+            sock.sendto(fc.attitude_encode(1000, 0.05, 0.0, 0.0, 0, 0, 0).pack(fc), address)
+        reader.pump(0.05)
+    output.close()
+    requests = interval_requests()
+    assert {(m.target_system, m.target_component) for m in requests} == {(7, 1)}
+    attitude = [m for m in requests if m.param1 == mavlink2.MAVLINK_MSG_ID_ATTITUDE]
+    distance = [m for m in requests if m.param1 == mavlink2.MAVLINK_MSG_ID_DISTANCE_SENSOR]
+    assert len(attitude) == 1 and attitude[0].param2 == pytest.approx(100_000)  # 10 Hz, then it arrived
+    assert len(distance) == mavlink.REQUEST_TRIES  # asked again and again, then given up
+    assert output.state.attitude.roll_rad == pytest.approx(0.05)
+
+
+def test_vision_messages_skip_lost_frames(udp_pair):
+    sock, port = udp_pair
+    output = MavlinkOutput(MavlinkConfig(parse_endpoint(f"udpout:127.0.0.1:{port}"), messages="vision"))
+    reader = socket_reader(sock)
+    start = time.monotonic_ns()
+    for seq in range(6):
+        output.submit(make_sample(seq, start + seq * FRAME_NS, quality=-1 if seq in (2, 3) else 80))
+        time.sleep(FRAME_NS * 1e-9)
+    reader.pump(0.3)
+    output.close()
+    sent = [round(m.x, 3) for m in reader.of_type("VISION_POSITION_ESTIMATE")]
+    assert sent == [0.0, 0.1, 0.4, 0.5]
+    assert len(reader.of_type("VISION_SPEED_ESTIMATE")) == 4
+    assert output.counts.skipped_lost == 2
+
+
+def test_px4_gets_odometry_even_in_vision_mode(udp_pair, capsys):
+    sock, port = udp_pair
+    output = MavlinkOutput(MavlinkConfig(parse_endpoint(f"udpout:127.0.0.1:{port}"), messages="vision"))
+    connect_as_flight_controller(sock, autopilot=mavlink2.MAV_AUTOPILOT_PX4)
+    reader = socket_reader(sock)
+    reader.pump(0.2)
+    stream(output, 5)
+    reader.pump(0.3)
+    output.close()
+    odometry = reader.of_type("ODOMETRY")
+    assert len(odometry) == 5 and odometry[0].vx == pytest.approx(3.0)
+    assert not reader.of_type("VISION_SPEED_ESTIMATE") and not reader.of_type("VISION_POSITION_ESTIMATE")
+    assert capsys.readouterr().err.count("PX4 has no VISION_SPEED_ESTIMATE handler") == 1
+
+
+def test_tcp_client_link_reconnects_after_the_server_drops_it():
+    server = socket.create_server(("127.0.0.1", 0))
+    port = server.getsockname()[1]
+    output = MavlinkOutput(MavlinkConfig(parse_endpoint(f"tcp:127.0.0.1:{port}")))
+    server.settimeout(2.0)
+    first, _ = server.accept()
+    first.close()  # the autopilot rebooted
+    second, _ = server.accept()  # we came back within the retry period
+    reader = socket_reader(second)
+    stream(output, 5)
+    reader.pump(0.3)
+    output.close()
+    second.close()
+    server.close()
+    assert len(reader.of_type("ODOMETRY")) == 5
+    assert output.link.outages == 1
+
+
+def test_tcpin_link_serves_the_flight_controller_that_connects():
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    output = MavlinkOutput(MavlinkConfig(parse_endpoint(f"tcpin:127.0.0.1:{port}")))
+    client = socket.create_connection(("127.0.0.1", port), timeout=2.0)
+    fc = flight_controller_packets(system=5)
+    beat = fc.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 4)
+    client.sendall(beat.pack(fc))
+    reader = socket_reader(client)
+    reader.pump(1.2)
+    output.close()
+    client.close()
+    assert output.state.target_system == 5
+    assert reader.of_type("HEARTBEAT") and reader.of_type("HEARTBEAT")[0].get_srcSystem() == 5

@@ -1,4 +1,4 @@
-"""Byte transports for pose links: serial ports and UDP, with reopen-on-failure.
+"""Byte transports for pose links: serial ports, UDP and TCP, with reopen-on-failure.
 
 A flight controller is often powered after the companion computer, and USB serial
 adapters get unplugged in flight tests: a link that is down is reopened every
@@ -8,6 +8,7 @@ adapters get unplugged in flight tests: a link that is down is reopened every
 from __future__ import annotations
 
 import contextlib
+import select
 import socket
 import sys
 import threading
@@ -20,11 +21,13 @@ from vista_edge.errors import LinkError
 
 DEFAULT_BAUD = 921600
 RETRY_S = 1.0
+# A TCP write that cannot go out within this is a dead link (the sender must not stall on it).
+WRITE_TIMEOUT_S = 0.2
 
 
 @dataclass(frozen=True)
 class Endpoint:
-    """A parsed link address: kind is 'serial', 'udpout' or 'udpin'."""
+    """A parsed link address: kind is 'serial', 'udpout', 'udpin', 'tcp' (we connect) or 'tcpin' (we listen)."""
 
     kind: str
     host: str = ""
@@ -38,23 +41,24 @@ class Endpoint:
         return f"{self.kind}:{self.host}:{self.port}"
 
 
+USAGE = "use /dev/ttyUSB0:921600, udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT or tcpin:HOST:PORT"
+LISTENING = ("udpin", "tcpin")
+
+
 def parse_endpoint(text: str) -> Endpoint:
-    """`/dev/ttyUSB0:921600`, `/dev/ttyACM0`, `udpout:host:port` or `udpin:host:port` -> Endpoint."""
-    usage = "use /dev/ttyUSB0:921600, udpout:HOST:PORT or udpin:HOST:PORT"
-    if text.startswith(("udpout:", "udpin:", "udp:")):
+    """`/dev/ttyUSB0:921600`, `/dev/ttyACM0`, `udpout:`, `udpin:`, `tcp:` or `tcpin:` `host:port` -> Endpoint."""
+    if text.startswith(("udpout:", "udpin:", "udp:", "tcp:", "tcpin:")):
         kind, _, rest = text.partition(":")
         host, sep, port_text = rest.rpartition(":")
         if not sep or not port_text.isdigit() or not 0 < int(port_text) < 65536:
-            raise LinkError(f"bad UDP link address {text!r}: {usage}")
+            raise LinkError(f"bad {kind[:3].upper()} link address {text!r}: {USAGE}")
         kind = "udpin" if kind == "udp" else kind
-        return Endpoint(kind=kind, host=host or ("0.0.0.0" if kind == "udpin" else "127.0.0.1"), port=int(port_text))
-    if text.startswith(("tcp:", "tcpin:")):
-        raise LinkError(f"TCP links are not supported ({text!r}): {usage}")
+        return Endpoint(kind=kind, host=host or ("0.0.0.0" if kind in LISTENING else "127.0.0.1"), port=int(port_text))
     device, sep, baud_text = text.rpartition(":")
     if not sep:
         return Endpoint(kind="serial", device=text)
     if not baud_text.isdigit() or int(baud_text) <= 0:
-        raise LinkError(f"bad baud rate in {text!r}: {usage}")
+        raise LinkError(f"bad baud rate in {text!r}: {USAGE}")
     return Endpoint(kind="serial", device=device, baud=int(baud_text))
 
 
@@ -125,8 +129,95 @@ class UdpTransport:
         self._sock.close()
 
 
+class TcpTransport:
+    """A TCP client (`tcp:`): the peer closing the connection is a failure, so the link reconnects."""
+
+    def __init__(self, endpoint: Endpoint) -> None:
+        self._sock = socket.create_connection((endpoint.host, endpoint.port), timeout=1.0)
+        self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+
+    def write(self, data: bytes) -> None:
+        self._sock.settimeout(WRITE_TIMEOUT_S)
+        self._sock.sendall(data)
+
+    def read(self, timeout_s: float) -> bytes:
+        return _receive(self._sock, timeout_s)
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+class TcpServerTransport:
+    """A TCP server (`tcpin:`) for one peer at a time; a newer connection replaces the old one."""
+
+    def __init__(self, endpoint: Endpoint) -> None:
+        self._listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self._listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self._listener.bind((endpoint.host, endpoint.port))
+        self._listener.listen(1)
+        self._peer: socket.socket | None = None
+
+    def write(self, data: bytes) -> None:
+        peer = self._peer
+        if peer is None:
+            return  # nobody connected yet: dropped, like a UDP datagram
+        try:
+            peer.settimeout(WRITE_TIMEOUT_S)
+            peer.sendall(data)
+        except OSError:
+            self._drop(peer)
+
+    def read(self, timeout_s: float) -> bytes:
+        ready, _, _ = select.select([self._listener], [], [], 0 if self._peer is not None else timeout_s)
+        if ready:
+            newer, _ = self._listener.accept()
+            newer.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            if self._peer is not None:
+                self._drop(self._peer)
+            self._peer = newer
+        peer = self._peer
+        if peer is None:
+            return b""
+        try:
+            return _receive(peer, timeout_s)
+        except OSError:
+            self._drop(peer)
+            return b""
+
+    def _drop(self, peer: socket.socket) -> None:
+        if self._peer is peer:
+            self._peer = None
+        with contextlib.suppress(OSError):
+            peer.close()
+
+    def close(self) -> None:
+        if self._peer is not None:
+            self._drop(self._peer)
+        self._listener.close()
+
+
+def _receive(sock: socket.socket, timeout_s: float) -> bytes:
+    """Bytes within timeout_s (b"" if none); a connection the peer closed raises OSError."""
+    ready, _, _ = select.select([sock], [], [], timeout_s)
+    if not ready:
+        return b""
+    data = sock.recv(65536)
+    if not data:
+        raise ConnectionResetError("connection closed by the peer")
+    return data
+
+
+TRANSPORTS: dict[str, Callable[[Endpoint], Transport]] = {
+    "serial": SerialTransport,
+    "udpout": UdpTransport,
+    "udpin": UdpTransport,
+    "tcp": TcpTransport,
+    "tcpin": TcpServerTransport,
+}
+
+
 def open_transport(endpoint: Endpoint) -> Transport:
-    return SerialTransport(endpoint) if endpoint.kind == "serial" else UdpTransport(endpoint)
+    return TRANSPORTS[endpoint.kind](endpoint)
 
 
 class ReopeningLink:
@@ -231,11 +322,11 @@ class ReopeningLink:
 def require_endpoint(text: str) -> Endpoint:
     """Parse and check what can be checked before opening (the UDP host resolves)."""
     endpoint = parse_endpoint(text)
-    if endpoint.kind == "udpout":
+    if endpoint.kind in ("udpout", "tcp"):
         try:
             socket.gethostbyname(endpoint.host)
         except OSError as err:
             raise LinkError(
-                f"cannot resolve UDP host {endpoint.host!r} ({err}): give an IP address or a known name"
+                f"cannot resolve host {endpoint.host!r} of {text!r} ({err}): give an IP address or a known name"
             ) from None
     return endpoint

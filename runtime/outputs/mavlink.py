@@ -1,28 +1,35 @@
 """MAVLink 2 pose output that ArduPilot and PX4 accept for external vision.
 
 One sender thread writes ODOMETRY (or VISION_POSITION/SPEED_ESTIMATE for older
-firmware), a 1 Hz HEARTBEAT as an onboard controller with the visual-inertial odometry
-component id, and SET_GPS_GLOBAL_ORIGIN until the origin is echoed. One receiver thread
-learns the flight controller's system id from its heartbeat, answers TIMESYNC (PX4 maps
-our timestamps onto its clock with it) and keeps the latest ATTITUDE (levelling the
-start frame) and downward DISTANCE_SENSOR (metric scale). `submit` only queues the sample
-(at most PENDING_MAX wait, the oldest is dropped first), so the frame loop never waits on the link.
+ArduPilot firmware), a 1 Hz HEARTBEAT as an onboard controller with the visual-inertial
+odometry component id, SET_GPS_GLOBAL_ORIGIN until the origin is echoed, and
+MAV_CMD_SET_MESSAGE_INTERVAL for ATTITUDE and DISTANCE_SENSOR until they arrive (ArduPilot
+streams nothing on a companion port unasked). One receiver thread takes the heartbeat of the
+autopilot component (1) as the flight controller's, answers TIMESYNC to its sender (PX4 maps
+our timestamps onto its clock with it) and keeps the latest ATTITUDE (levelling the start
+frame) and downward DISTANCE_SENSOR (metric scale). `submit` only queues the sample (at most
+PENDING_MAX wait, the oldest is dropped first), so the frame loop never waits on the link.
 """
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field, replace
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
-from scipy.spatial.transform import Rotation
 
 from runtime.outputs.latency import LatencyRecorder
 from runtime.outputs.link import Endpoint, ReopeningLink
-from runtime.outputs.sample import PoseSample, upper_triangle
+from runtime.outputs.mavlink_messages import (
+    message_interval_request,
+    odometry_message,
+    timesync_reply,
+    vision_messages,
+)
+from runtime.outputs.sample import PoseSample
 
 COMPONENT_VIO = mavlink2.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY  # 197
 MESSAGE_SETS = ("odometry", "vision")
@@ -32,6 +39,12 @@ HEARTBEAT_PERIOD_S = 1.0
 RATE_SLACK_S = 0.002
 # Samples waiting for a late sender thread: each still helps the EKF (it has its capture time).
 PENDING_MAX = 4
+# Messages asked of the flight controller, at these rates (Hz).
+REQUESTED_RATES_HZ = {mavlink2.MAVLINK_MSG_ID_ATTITUDE: 10.0, mavlink2.MAVLINK_MSG_ID_DISTANCE_SENSOR: 10.0}
+# A requested message not seen for this long is asked for again (once per heartbeat period) ...
+REQUEST_STALE_NS = 3_000_000_000
+# ... at most this many times in a row: a flight controller without a rangefinder never sends one.
+REQUEST_TRIES = 5
 
 
 @dataclass(frozen=True)
@@ -69,6 +82,7 @@ class FlightControllerState:
     """What the receiver learnt from the flight controller so far."""
 
     target_system: int | None = None
+    autopilot: int | None = None  # MAV_AUTOPILOT_* of its heartbeat (ArduPilot 3, PX4 12)
     heartbeat_ns: int | None = None
     attitude: Attitude | None = None
     origin_echoed: bool = False
@@ -82,6 +96,7 @@ class SendCounts:
     by_message: dict[str, int] = field(default_factory=dict)
     dropped_rate: int = 0
     replaced: int = 0  # dropped because PENDING_MAX newer samples were waiting for the sender
+    skipped_lost: int = 0  # lost poses not sent (the vision messages cannot mark them lost)
     link_down: int = 0
 
     def add(self, name: str) -> None:
@@ -99,55 +114,13 @@ class _LinkFile:
         self.last_ok = self._link.write(data)
 
 
-def odometry_message(mav: mavlink2.MAVLink, sample: PoseSample) -> mavlink2.MAVLink_message:
-    """ODOMETRY #331 in the only frame pair ArduPilot accepts: LOCAL_FRD pose, BODY_FRD velocity."""
-    return mav.odometry_encode(
-        time_usec=sample.capture_ns // 1000,
-        frame_id=mavlink2.MAV_FRAME_LOCAL_FRD,
-        child_frame_id=mavlink2.MAV_FRAME_BODY_FRD,
-        x=float(sample.position_local[0]),
-        y=float(sample.position_local[1]),
-        z=float(sample.position_local[2]),
-        q=[float(v) for v in sample.quat_wxyz_local_body],
-        vx=float(sample.velocity_body[0]),
-        vy=float(sample.velocity_body[1]),
-        vz=float(sample.velocity_body[2]),
-        rollspeed=float(sample.angular_velocity_body[0]),
-        pitchspeed=float(sample.angular_velocity_body[1]),
-        yawspeed=float(sample.angular_velocity_body[2]),
-        pose_covariance=upper_triangle(sample.pose_covariance),
-        velocity_covariance=upper_triangle(np.pad(sample.velocity_covariance, ((0, 3), (0, 3)))),
-        reset_counter=sample.reset_counter,
-        estimator_type=mavlink2.MAV_ESTIMATOR_TYPE_VIO,
-        quality=sample.quality,
+def is_flight_controller(heartbeat: mavlink2.MAVLink_message) -> bool:
+    """The autopilot component (1) of a vehicle: not a GCS, with a real autopilot type."""
+    return (
+        heartbeat.get_srcComponent() == mavlink2.MAV_COMP_ID_AUTOPILOT1
+        and heartbeat.type != mavlink2.MAV_TYPE_GCS
+        and heartbeat.autopilot != mavlink2.MAV_AUTOPILOT_INVALID
     )
-
-
-def vision_messages(mav: mavlink2.MAVLink, sample: PoseSample) -> list[mavlink2.MAVLink_message]:
-    """VISION_POSITION_ESTIMATE + VISION_SPEED_ESTIMATE (local frame velocity) for older firmware."""
-    quat_xyzw = np.roll(sample.quat_wxyz_local_body, -1)
-    local_R_body = Rotation.from_quat(quat_xyzw).as_matrix()
-    # Intrinsic ZYX (yaw, pitch, roll) is the aerospace convention MAVLink's euler angles use.
-    yaw, pitch, roll = Rotation.from_quat(quat_xyzw).as_euler("ZYX")
-    usec = sample.capture_ns // 1000
-    velocity_local = local_R_body @ sample.velocity_body
-    velocity_cov_local = local_R_body @ sample.velocity_covariance @ local_R_body.T
-    position = mav.vision_position_estimate_encode(
-        usec,
-        *(float(v) for v in sample.position_local),
-        float(roll),
-        float(pitch),
-        float(yaw),
-        covariance=upper_triangle(sample.pose_covariance),
-        reset_counter=sample.reset_counter,
-    )
-    speed = mav.vision_speed_estimate_encode(
-        usec,
-        *(float(v) for v in velocity_local),
-        covariance=[float(v) for v in velocity_cov_local.ravel()],
-        reset_counter=sample.reset_counter,
-    )
-    return [position, speed]
 
 
 class MavlinkOutput:
@@ -167,6 +140,9 @@ class MavlinkOutput:
         self._wake = threading.Condition()
         self._pending: deque[PoseSample] = deque()
         self._last_accepted_ns: int | None = None
+        self._seen_ns: dict[int, int] = {}  # requested message id -> last arrival
+        self._request_tries = dict.fromkeys(REQUESTED_RATES_HZ, 0)
+        self._px4_warned = False
         self._stop = threading.Event()
         self._sender = threading.Thread(target=self._send_loop, name="mavlink-send", daemon=True)
         self._receiver = threading.Thread(target=self._receive_loop, name="mavlink-recv", daemon=True)
@@ -212,11 +188,26 @@ class MavlinkOutput:
             self.counts.link_down += 1
         return ok
 
+    def _pose_messages(self, sample: PoseSample) -> list[mavlink2.MAVLink_message]:
+        """ODOMETRY, or the vision pair; PX4 gets ODOMETRY either way (it reads no VISION_SPEED_ESTIMATE)."""
+        if self.config.messages == "odometry" or self._state.autopilot == mavlink2.MAV_AUTOPILOT_PX4:
+            if self.config.messages == "vision" and not self._px4_warned:
+                self._px4_warned = True
+                print(
+                    "vista-edge: warning: mavlink: PX4 has no VISION_SPEED_ESTIMATE handler and takes velocity "
+                    "only from ODOMETRY: sending ODOMETRY (use --mavlink-messages odometry with PX4)",
+                    file=sys.stderr,
+                )
+            return [odometry_message(self._mav, sample)]
+        if sample.lost:
+            return []  # the vision pair has no quality field: a lost pose would be fused as a good one
+        return vision_messages(self._mav, sample)
+
     def _send_pose(self, sample: PoseSample) -> None:
-        if self.config.messages == "odometry":
-            messages = [odometry_message(self._mav, sample)]
-        else:
-            messages = vision_messages(self._mav, sample)
+        messages = self._pose_messages(sample)
+        if not messages:
+            self.counts.skipped_lost += 1
+            return
         sent = [self._send(m) for m in messages]
         if all(sent):
             self.latency.record(sample.capture_ns, time.monotonic_ns())
@@ -232,6 +223,8 @@ class MavlinkOutput:
             )
         )
         origin, state = self.config.gps_origin, self._state
+        if state.target_system is not None:
+            self._request_missing(state.target_system)
         if origin is not None and not state.origin_echoed and state.target_system is not None:
             self._send(
                 self._mav.set_gps_global_origin_encode(
@@ -242,6 +235,17 @@ class MavlinkOutput:
                     time.monotonic_ns() // 1000,
                 )
             )
+
+    def _request_missing(self, target_system: int) -> None:
+        """Ask for each requested message not seen lately, REQUEST_TRIES times in a row at most."""
+        now = time.monotonic_ns()
+        for message_id, rate_hz in REQUESTED_RATES_HZ.items():
+            seen = self._seen_ns.get(message_id)
+            if seen is not None and now - seen < REQUEST_STALE_NS:
+                self._request_tries[message_id] = 0
+            elif self._request_tries[message_id] < REQUEST_TRIES:
+                self._request_tries[message_id] += 1
+                self._send(message_interval_request(self._mav, target_system, message_id, rate_hz))
 
     def _send_loop(self) -> None:
         next_heartbeat = time.monotonic()
@@ -277,13 +281,15 @@ class MavlinkOutput:
     def _handle(self, message: mavlink2.MAVLink_message) -> None:
         kind = message.get_type()
         now = time.monotonic_ns()
+        if message.get_msgId() in REQUESTED_RATES_HZ:
+            self._seen_ns[message.get_msgId()] = now
         if kind == "HEARTBEAT":
-            if message.autopilot == mavlink2.MAV_AUTOPILOT_INVALID or message.type == mavlink2.MAV_TYPE_GCS:
-                return  # ground stations and other companions are not the flight controller
+            if not is_flight_controller(message):
+                return  # ground stations, cameras, gimbals and other companions are not the flight controller
             system = message.get_srcSystem()
             if self.config.source_system is None:
                 self._mav.srcSystem = system
-            self._state = replace(self._state, target_system=system, heartbeat_ns=now)
+            self._state = replace(self._state, target_system=system, autopilot=message.autopilot, heartbeat_ns=now)
         elif kind == "ATTITUDE":
             attitude = Attitude(message.roll, message.pitch, message.yaw, now)
             self._state = replace(self._state, attitude=attitude)
@@ -296,5 +302,5 @@ class MavlinkOutput:
                     self._state = replace(self._state, range_down_m=message.current_distance / 100.0, range_ns=now)
         elif kind == "TIMESYNC" and message.tc1 == 0:
             # PX4 asks; we answer with our clock (the one time_usec uses) and its own stamp.
-            self._send(self._mav.timesync_encode(time.monotonic_ns(), message.ts1))
+            self._send(timesync_reply(message, time.monotonic_ns()))
             self._state = replace(self._state, timesync_answered=self._state.timesync_answered + 1)
