@@ -13,6 +13,7 @@ from pathlib import Path
 from vista_edge.contract import PRECISIONS
 from vista_edge.entry import run_entry_point
 from vista_edge.errors import ConfigError
+from vista_edge.stop import stop_signals
 
 PROGRAM = "vista-export"
 DESCRIPTION = """\
@@ -25,7 +26,10 @@ examples:
   vista-export frontend_sta_weights.pth -o model_fp32
   vista-export frontend_sta_weights.pth -o model_int8 --precision int8     # CPU robots
   vista-export frontend_sta_weights.pth -o model_fp16 --precision fp16     # GPU robots
-  vista-export --tiny -o models/tiny                                      # tiny seeded test model
+  vista-export --tiny -o models/tiny --overwrite                          # tiny seeded test model
+
+An existing export in the -o folder is replaced only with --overwrite, and only once the new
+export is complete and verified.
 
 The model size is inferred from the checkpoint's tensor shapes; --override KEY=VALUE
 (e.g. dec_depth=12) changes it, and the checkpoint must then match it exactly.
@@ -55,6 +59,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--force", action="store_true", help="write the graphs even if verification misses its tolerance"
+    )
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an earlier export in the folder (once the new one is complete)",
     )
     parser.add_argument("--tiny", action="store_true", help="export the tiny seeded model instead of a checkpoint")
     parser.add_argument("--seed", type=int, default=None, help="seed of the --tiny weights (default 0)")
@@ -87,12 +96,13 @@ def parse_overrides(items: Sequence[str]) -> dict[str, object]:
 
 def run(args: argparse.Namespace) -> int:
     from export.checkpoint import build_model, load_checkpoint
-    from export.pipeline import ExportRequest, export_model, stage
+    from export.pipeline import ExportRequest, check_export_folder, export_model, stage
     from export.tiny import DEFAULT_SEED, state_digest, tiny_state_dict
 
     output = args.output or Path(f"vista-model-{args.precision}")
-    request = ExportRequest(output, args.precision, args.verify, args.force)
+    request = ExportRequest(output, args.precision, args.verify, args.force, args.overwrite)
     overrides = parse_overrides(args.override)
+    check_export_folder(output, args.overwrite)  # before the checkpoint loads: a refusal costs nothing
     with stage(print, "load checkpoint" if not args.tiny else "generate tiny weights"):
         if args.tiny:
             state = tiny_state_dict(DEFAULT_SEED if args.seed is None else args.seed)
@@ -115,7 +125,8 @@ def _main(argv: Sequence[str] | None) -> int:
         parser.error("give a CHECKPOINT or --tiny (exactly one)")
     if args.seed is not None and not args.tiny:
         parser.error("--seed only applies to --tiny")
-    return run(args)
+    with stop_signals().raising():  # a stop removes the staging folder on its way out (exit 128 + signal)
+        return run(args)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -3,15 +3,15 @@
 Stages: trace the three graphs, convert to the requested precision (int8 calibrates the
 point head's static convolutions on PyTorch activations of the calibration pairs, not the
 verification pair), stamp metadata,
-verify against PyTorch on the sample pair, then move the graphs into place and write
-the manifest last, so a folder with a manifest is always complete and verified. A
-variant that misses its tolerance is not written unless `force` is set.
+verify against PyTorch on the sample pair, all in a hidden staging folder beside the
+target (removed on any error or stop signal); the manifest is written last and the folder is
+published in one rename, so a folder with a manifest is always complete and verified. A
+variant that misses its tolerance is not written unless `force` is set; an earlier export in
+the target is refused unless `overwrite`, and then replaced only once the new one is complete.
 """
 
 from __future__ import annotations
 
-import shutil
-import tempfile
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -28,6 +28,7 @@ from export.samples import calibration_pairs
 from export.verify import VerifyReport, compare, onnx_outputs, sample_inputs, torch_reference
 from vista_edge import __version__
 from vista_edge.contract import (
+    MANIFEST_NAME,
     POINT_HEAD,
     PRECISIONS,
     ROLES,
@@ -38,7 +39,10 @@ from vista_edge.contract import (
     write_manifest,
 )
 from vista_edge.errors import ModelError, OutputError
+from vista_edge.output_folder import nearest_existing, remove_entries, require_writable
 from vista_edge.preprocess import normalize
+from vista_edge.staging import publish, remove_stale_staging, staged_folder
+from vista_edge.stop import stop_signals
 
 Progress = Callable[[str], None]
 
@@ -49,6 +53,7 @@ class ExportRequest:
     precision: str = "fp32"
     verify: bool = True
     force: bool = False
+    overwrite: bool = False
 
     def __post_init__(self) -> None:
         if self.precision not in PRECISIONS:
@@ -64,7 +69,8 @@ class ExportResult:
 
 @contextmanager
 def stage(progress: Progress, name: str) -> Iterator[None]:
-    """One progress line per stage, with its wall time."""
+    """One progress line per stage, with its wall time; a stop signal that an import swallowed ends it here."""
+    stop_signals().check()
     start = time.perf_counter()
     yield
     progress(f"{name:<28} {time.perf_counter() - start:7.1f} s")
@@ -74,13 +80,24 @@ def _graph_file(role: str) -> str:
     return f"{role}.onnx"
 
 
-def _prepare_output(folder: Path) -> None:
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise OutputError(f"cannot create {folder}: {err.strerror}; choose a writable folder with -o") from None
-    if not folder.is_dir():
-        raise OutputError(f"{folder} is not a folder; choose another output with -o")
+def _export_files() -> set[str]:
+    return {MANIFEST_NAME, *(_graph_file(role) for role in ROLES)}
+
+
+def check_export_folder(folder: Path, overwrite: bool) -> list[str]:
+    """Check the target before minutes of work; returns the earlier export's files to replace."""
+    existing = nearest_existing(folder)
+    if not existing.is_dir():
+        raise OutputError(f"{existing} is a file, not a folder: choose another -o")
+    remove_stale_staging(folder)
+    require_writable(folder)
+    entries = sorted(entry.name for entry in folder.iterdir()) if folder.is_dir() else []
+    foreign = [name for name in entries if name not in _export_files()]
+    if foreign:
+        raise OutputError(f"{folder} holds files that are not an export ({', '.join(foreign[:3])}): choose another -o")
+    if entries and not overwrite:
+        raise OutputError(f"{folder} holds an earlier export: pass --overwrite to replace it, or choose another -o")
+    return entries
 
 
 def export_model(
@@ -88,15 +105,18 @@ def export_model(
 ) -> ExportResult:
     """Export, verify and write one precision of `model` into `request.output_dir`."""
     out = request.output_dir
-    _prepare_output(out)
+    earlier = check_export_folder(out, request.overwrite)
     config = model.config.to_json()
     graphs = {
         role: GraphEntry(role, _graph_file(role), "", graph_io(role, config["enc_embed_dim"], config["dec_embed_dim"]))
         for role in ROLES
     }
     draft = Manifest(request.precision, OPSET, __version__, checkpoint_sha256, config, graphs)
-    with tempfile.TemporaryDirectory(prefix=".vista-export-", dir=out) as staging_name:
-        staging = Path(staging_name)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)  # the export is staged beside its folder
+    except OSError as err:
+        raise OutputError(f"cannot create {out.parent} ({err.strerror}): choose a writable folder with -o") from None
+    with staged_folder(out) as staging:
         for role in ROLES:
             with stage(progress, f"export {role} ({request.precision})"):
                 calibration = (
@@ -111,12 +131,19 @@ def export_model(
         with stage(progress, "write"):
             hashed = {}
             for role in ROLES:
-                target = out / _graph_file(role)
-                shutil.move(staging / _graph_file(role), target)
-                hashed[role] = GraphEntry(role, target.name, sha256_file(target), graphs[role].io)
+                staged = staging / _graph_file(role)
+                hashed[role] = GraphEntry(role, staged.name, sha256_file(staged), graphs[role].io)
             verification = report.to_json() if report else {}
             manifest = Manifest(request.precision, OPSET, __version__, checkpoint_sha256, config, hashed, verification)
-            write_manifest(out, manifest)
+            try:
+                write_manifest(staging, manifest)
+                # the manifest goes first: a half-replaced folder never looks like a complete export
+                remove_entries(out, sorted(earlier, key=lambda name: name != MANIFEST_NAME))
+                publish(staging, out)
+            except OSError as err:
+                raise OutputError(
+                    f"cannot write {out} ({err.strerror or err}): choose a writable folder with -o"
+                ) from None
     return ExportResult(out, manifest, report)
 
 

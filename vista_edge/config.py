@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import resources
@@ -86,10 +87,10 @@ class SlamConfig:
         """A copy with `changes` applied (validated like a file)."""
         return self.with_overrides(changes)
 
-    def with_overrides(self, overrides: Mapping[str, Any]) -> SlamConfig:
-        """A copy with official-key `overrides` applied; unknown keys raise ConfigError."""
+    def with_overrides(self, overrides: Mapping[str, Any], *, origin: str = "override") -> SlamConfig:
+        """A copy with official-key `overrides` applied; unknown keys raise ConfigError (prefixed by `origin`)."""
         values = dataclasses.asdict(self)
-        values.update(_known_keys(overrides, origin="override"))
+        values.update(_known_keys(overrides, origin=origin))
         return SlamConfig(**values)
 
 
@@ -104,10 +105,38 @@ def load_config(source: str | Path | None = None, overrides: Mapping[str, Any] |
         path = Path(source)
         if not path.is_file():
             raise ConfigError(f"config {str(source)!r} is neither a preset ({', '.join(PRESETS)}) nor a YAML file")
-        text = path.read_text(encoding="utf-8")
+        text = read_utf8(path)
         origin = str(path)
-    config = SlamConfig().with_overrides(parse_yaml(text, origin))
+    values = parse_yaml(text, origin)
+    try:
+        config = SlamConfig().with_overrides(values, origin="")
+    except ConfigError as err:
+        raise ConfigError(f"{origin}{_line_of(text, values, str(err))}: {err}") from None
     return config.with_overrides(overrides or {})
+
+
+def read_utf8(path: Path) -> str:
+    """A text file's contents; bytes that are not UTF-8 are a one-line error naming the line."""
+    data = path.read_bytes()
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        line = data[: err.start].count(b"\n") + 1
+        raise ConfigError(f"{path}:{line}: not UTF-8 text (byte 0x{data[err.start]:02x}): save it as UTF-8") from None
+
+
+def _line_of(text: str, values: Mapping[str, Any], message: str) -> str:
+    """`:LINE` of the first key of `values` that `message` names, or '' when none is found."""
+    import yaml
+
+    named = [key for key in values if f"{key!r}" in message]
+    if not named:
+        return ""
+    root = yaml.compose(text)
+    for key_node, _ in getattr(root, "value", []):
+        if key_node.value == named[0]:
+            return f":{key_node.start_mark.line + 1}"
+    return ""
 
 
 def coerce_config(config: SlamConfig | Mapping[str, Any] | None) -> SlamConfig:
@@ -147,7 +176,8 @@ def _known_keys(values: Mapping[str, Any], origin: str) -> dict[str, Any]:
         if key not in names:
             close = difflib.get_close_matches(str(key), names, n=1)
             hint = f"did you mean {close[0]!r}?" if close else f"valid keys: {', '.join(names)}"
-            raise ConfigError(f"{origin}: unknown config key {key!r}: {hint}")
+            prefix = f"{origin}: " if origin else ""
+            raise ConfigError(f"{prefix}unknown config key {key!r}: {hint}")
         known[key] = value
     return known
 
@@ -159,10 +189,11 @@ def _check_value(name: str, value: Any, annotation: str) -> None:
     elif annotation == "int":
         ok = isinstance(value, int) and not isinstance(value, bool)
     elif annotation == "float":
-        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
     elif annotation == "str":
         ok = isinstance(value, str)
     else:  # str | None
         ok = value is None or isinstance(value, str)
     if not ok:
-        raise ConfigError(f"config key {name!r} is {value!r}: expected {annotation.replace(' | None', ' or null')}")
+        expected = "a finite number" if annotation == "float" else annotation.replace(" | None", " or null")
+        raise ConfigError(f"config key {name!r} is {value!r}: expected {expected}")

@@ -46,31 +46,51 @@ def describe_os_error(err: OSError) -> str:
 
 
 def prepare_output_folder(folder: str | Path, *, overwrite: bool, min_free_bytes: int = MIN_FREE_BYTES) -> Path:
-    """Make `folder` an empty, writable folder with `min_free_bytes` free, or raise one-line `OutputError`.
+    """Check that `folder` can take a run, or raise a one-line `OutputError`; returns it as a Path.
 
-    Call it before the input is opened. With `overwrite` an earlier run's files are removed;
-    without it a folder that holds anything is refused.
+    Call it before the input is opened. It creates nothing: the folder (or its nearest
+    existing parent) must be a writable folder with `min_free_bytes` free, and a folder that
+    holds anything is refused, unless `overwrite` and everything in it is an earlier run's
+    files, which are then removed.
     """
     target = Path(folder)
-    _require_folder(target)
+    if target.exists() and not target.is_dir():
+        raise OutputError(f"-o {target} is a file, not a folder: give a folder path")
+    existing = nearest_existing(target)
+    if not existing.is_dir():
+        raise OutputError(f"-o {target}: {existing} is a file, not a folder: give a folder path")
     remove_stale_staging(target)
-    leftovers = sorted(entry.name for entry in target.iterdir())
-    if leftovers:
-        foreign = [name for name in leftovers if not is_run_file(name)]
-        shown = ", ".join(leftovers[:3]) + (", …" if len(leftovers) > 3 else "")
-        if foreign:
-            raise OutputError(
-                f"-o {target} holds files that are not a vista-edge run ({', '.join(foreign[:3])}): "
-                "choose a new or empty folder"
-            )
-        if not overwrite:
-            raise OutputError(
-                f"-o {target} holds an earlier run ({shown}): pass --overwrite to replace it, or choose a new folder"
-            )
-        _remove_run_files(target, leftovers)
-    _require_writable(target)
-    _require_free_space(target, min_free_bytes)
+    if target.is_dir():
+        _clear_earlier_run(target, overwrite)
+    require_writable(target)
+    _require_free_space(existing, min_free_bytes)
     return target
+
+
+def nearest_existing(path: Path) -> Path:
+    """`path` itself or its closest ancestor that exists."""
+    path = path.absolute()
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return path
+
+
+def _clear_earlier_run(target: Path, overwrite: bool) -> None:
+    leftovers = sorted(entry.name for entry in target.iterdir())
+    if not leftovers:
+        return
+    foreign = [name for name in leftovers if not is_run_file(name)]
+    if foreign:
+        raise OutputError(
+            f"-o {target} holds files that are not a vista-edge run ({', '.join(foreign[:3])}): "
+            "choose a new or empty folder"
+        )
+    if not overwrite:
+        shown = ", ".join(leftovers[:3]) + (", …" if len(leftovers) > 3 else "")
+        raise OutputError(
+            f"-o {target} holds an earlier run ({shown}): pass --overwrite to replace it, or choose a new folder"
+        )
+    remove_entries(target, leftovers)
 
 
 def is_run_file(name: str) -> bool:
@@ -81,24 +101,12 @@ def is_run_file(name: str) -> bool:
     return bool(hidden) and (hidden.startswith(LIVE_PREFIX) or any(hidden.startswith(f"{run}.") for run in RUN_FILES))
 
 
-def _require_folder(target: Path) -> None:
-    if target.exists() and not target.is_dir():
-        raise OutputError(f"-o {target} is a file, not a folder: give a folder path")
-    for parent in target.parents:
-        if parent.exists() and not parent.is_dir():
-            raise OutputError(f"-o {target}: {parent} is a file, not a folder: give a folder path")
-    try:
-        target.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise OutputError(f"cannot create -o {target} ({describe_os_error(err)}): choose a writable folder") from None
-
-
-def _require_writable(target: Path) -> None:
-    """Create and remove a probe where the files (in `target`) and the staging folder (beside it) go.
-
-    `os.access` is no answer for root, who may write anywhere but on a read-only mount.
+def require_writable(target: Path) -> None:
+    """Create and remove a probe where the files go (`target`, or the parent that will hold it) and
+    where the staging folder goes (beside `target`). `os.access` is no answer for root, who may
+    write anywhere but on a read-only mount.
     """
-    for where in (target, target.resolve().parent):
+    for where in sorted({nearest_existing(target), nearest_existing(target.absolute().parent)}):
         try:
             Path(tempfile.mkdtemp(prefix=".vista-probe-", dir=where)).rmdir()
         except OSError as err:
@@ -116,7 +124,8 @@ def _require_free_space(target: Path, min_free_bytes: int) -> None:
         )
 
 
-def _remove_run_files(target: Path, names: list[str]) -> None:
+def remove_entries(target: Path, names: list[str]) -> None:
+    """Remove the named files (or folders) of `target`: what `--overwrite` replaces."""
     for name in names:
         path = target / name
         try:

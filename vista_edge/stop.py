@@ -77,6 +77,11 @@ class StopSignals:
         """130 when the first signal was SIGINT, else 0 (SIGTERM / SIGHUP ask for a clean stop)."""
         return EXIT_SIGINT if self.first == "SIGINT" else 0
 
+    def check(self) -> None:
+        """Raise `Stopped` if a signal came (in raising mode one could be lost inside an import)."""
+        if self.received:
+            raise Stopped(self.received[0])
+
     def _handle(self, number: int, _frame: FrameType | None) -> None:
         name = signal.Signals(number).name
         self.received.append(name)
@@ -89,8 +94,7 @@ class StopSignals:
     @contextmanager
     def raising(self) -> Iterator[None]:
         """Signals raise `Stopped` here; one that came earlier raises on entry."""
-        if self.received:
-            raise Stopped(self.received[0])
+        self.check()
         self._raising = True
         try:
             yield

@@ -8,6 +8,7 @@ loads; a frame that cannot be decoded fails with its file name.
 from __future__ import annotations
 
 import glob
+import math
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -61,24 +62,51 @@ def open_images(pattern: str) -> ImageListSource:
     return ImageListSource(pattern, paths, [round(k / DEFAULT_FPS * 1e9) for k in range(len(paths))])
 
 
+def read_listing(path: Path) -> list[str]:
+    """The lines of a listing file (rgb.txt, data.csv); bytes that are not UTF-8 name their line."""
+    data = path.read_bytes()
+    try:
+        return data.decode("utf-8").splitlines()
+    except UnicodeDecodeError as err:
+        line = data[: err.start].count(b"\n") + 1
+        raise InputError(f"{path}:{line}: not UTF-8 text: save the listing as UTF-8 (ASCII file names)") from None
+
+
+def check_increasing(listing: Path, stamps: list[int], numbers: list[int]) -> None:
+    """Timestamps must grow strictly: a duplicate or backwards one names its line."""
+    for previous, stamp, number in zip(stamps, stamps[1:], numbers[1:], strict=False):
+        if stamp <= previous:
+            word = "repeats" if stamp == previous else "goes back from"
+            raise InputError(
+                f"{listing}:{number}: timestamp {word} the line before: sort the listing by time, one frame per stamp"
+            )
+
+
 def open_tum(folder: str | Path) -> ImageListSource:
     """`--tum DIR`: TUM RGB-D layout, `rgb.txt` lines 'timestamp rgb/<file>' ('#' comments)."""
     root = Path(folder)
     listing = root / "rgb.txt"
     if not listing.is_file():
         raise InputError(f"--tum {root}: no rgb.txt there: give a TUM RGB-D sequence folder")
-    paths, stamps = [], []
-    for number, line in enumerate(listing.read_text(encoding="utf-8").splitlines(), start=1):
+    paths, stamps, numbers = [], [], []
+    for number, line in enumerate(read_listing(listing), start=1):
         fields = line.split()
         if not fields or fields[0].startswith("#"):
             continue
         if len(fields) != 2:
             raise InputError(f"{listing}:{number}: expected 'timestamp filename', got {line.strip()!r}")
         try:
-            stamps.append(round(float(fields[0]) * 1e9))
+            seconds = float(fields[0])
         except ValueError:
             raise InputError(f"{listing}:{number}: timestamp {fields[0]!r} is not a number") from None
+        if not math.isfinite(seconds):
+            raise InputError(
+                f"{listing}:{number}: timestamp {fields[0]!r} is not finite: give seconds, e.g. 1305031102.175"
+            )
+        stamps.append(round(seconds * 1e9))
+        numbers.append(number)
         paths.append(root / fields[1])
+    check_increasing(listing, stamps, numbers)
     missing = [p for p in paths if not p.is_file()]
     if missing:
         raise InputError(f"--tum {root}: {len(missing)} listed images are missing, first {missing[0]}")
@@ -94,15 +122,17 @@ def open_euroc(folder: str | Path) -> ImageListSource:
     listing = cam / "data.csv"
     if not listing.is_file():
         raise InputError(f"--euroc {root}: no mav0/cam0/data.csv there: give a EuRoC MAV sequence folder")
-    paths, stamps = [], []
-    for number, line in enumerate(listing.read_text(encoding="utf-8").splitlines(), start=1):
+    paths, stamps, numbers = [], [], []
+    for number, line in enumerate(read_listing(listing), start=1):
         if not line.strip() or line.startswith("#"):
             continue
         fields = [field.strip() for field in line.split(",")]
         if len(fields) != 2 or not fields[0].isdigit():
             raise InputError(f"{listing}:{number}: expected 'timestamp_ns,filename', got {line.strip()!r}")
         stamps.append(int(fields[0]))
+        numbers.append(number)
         paths.append(cam / "data" / fields[1])
+    check_increasing(listing, stamps, numbers)
     missing = [p for p in paths if not p.is_file()]
     if missing:
         raise InputError(f"--euroc {root}: {len(missing)} listed images are missing, first {missing[0]}")
