@@ -26,8 +26,9 @@ def _dispatch(argv: Sequence[str] | None) -> int:
 
         return vocab_main(args[1:])
     from runtime.cli_run import main as run_main
+    from runtime.cli_values import attach_negative_values
 
-    return run_main(args)
+    return run_main(attach_negative_values(args))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
