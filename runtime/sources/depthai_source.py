@@ -1,15 +1,20 @@
 """An OAK camera through DepthAI v3 (`--camera oak`, extra `depthai`).
 
 The pipeline has a device front and a host back. Front: RGB requested small on the device
-(the network only needs 224 x 224), optional stereo depth aligned to RGB (the metric-scale
-source) and the IMU (start-frame levelling). Back, on the host: `Sync` pairs RGB with depth,
-and `FrameSink` (a ThreadedHostNode) turns each group into a `Frame` in a one-frame slot,
-the frame loop always taking the newest. Device timestamps are synced to the host's
-monotonic clock by DepthAI. A USB2 link is warned about; after an X_LINK_ERROR (unplugged,
-brown-out) the pipeline is rebuilt every second until the device is back.
+(the network only needs 224 x 224; centre-cropped, `ImgResizeMode.CROP`), optional stereo
+depth aligned to that RGB output (the metric-scale source: the v3 idiom links the RGB output
+to `StereoDepth.inputAlignTo` on RVC2, through an `ImageAlign` node on RVC4) and the IMU
+(start-frame levelling), its samples rotated into the RGB camera's frame with the device
+calibration (`getImuToCameraExtrinsics`). Back, on the host: `Sync` pairs RGB with depth, and
+`FrameSink` (a ThreadedHostNode) turns each group into a `Frame` in a one-frame slot, the
+frame loop always taking the newest; intrinsics come from each image's own
+`ImgFrame.getTransformation()` (the crop and scale actually applied). Device timestamps are
+synced to the host's monotonic clock by DepthAI. A USB2 link is warned about; after a link
+loss (`dai.XLinkError`: unplugged, brown-out; "No available devices" while it is away) the
+pipeline is rebuilt every second until the device is back.
 
-`replay_video` swaps the device front for `ReplayVideo`, so the host back runs (and is
-tested) without a device.
+`replay_video` swaps the device front for `ReplayVideo` (centre-cropped like the device
+path), so the host back runs (and is tested) without a device.
 """
 
 from __future__ import annotations
@@ -32,6 +37,8 @@ STEREO_SIZE = (640, 400)
 IMU_RATE_HZ = 100
 SYNC_THRESHOLD = datetime.timedelta(milliseconds=20)
 SLOW_USB = ("LOW", "FULL", "HIGH")  # HIGH is USB2's 480 Mbit/s
+# What DepthAI raises while the device is gone, besides dai.XLinkError: the rebuilt pipeline finds none.
+LINK_LOSS_TEXTS = ("X_LINK", "No available devices", "Device already closed")
 
 
 @dataclass(frozen=True)
@@ -63,8 +70,8 @@ def depth_metres(depth_mm: np.ndarray) -> np.ndarray:
     return metres
 
 
-def imu_samples(packets: list[Any]) -> tuple[ImuSample, ...]:
-    """IMUData messages -> samples (accelerometer time), in arrival order."""
+def imu_samples(packets: list[Any], cam_R_imu: np.ndarray) -> tuple[ImuSample, ...]:
+    """IMUData messages -> samples in the RGB camera's frame (accelerometer time), in arrival order."""
     samples = []
     for message in packets:
         for packet in message.packets:
@@ -72,11 +79,30 @@ def imu_samples(packets: list[Any]) -> tuple[ImuSample, ...]:
             samples.append(
                 ImuSample(
                     timestamp_ns=timestamp_ns(accel.getTimestamp()),
-                    gyro=np.array([gyro.x, gyro.y, gyro.z]),
-                    accel=np.array([accel.x, accel.y, accel.z]),
+                    gyro=cam_R_imu @ np.array([gyro.x, gyro.y, gyro.z]),
+                    accel=cam_R_imu @ np.array([accel.x, accel.y, accel.z]),
                 )
             )
     return tuple(samples)
+
+
+def camera_rotation_from_imu(calibration: Any, dai: Any) -> np.ndarray:
+    """cam_R_imu of the RGB camera from the device's calibration (the IMU is mounted rotated on most OAKs)."""
+    extrinsics = np.array(calibration.getImuToCameraExtrinsics(dai.CameraBoardSocket.CAM_A, True), dtype=np.float64)
+    return extrinsics[:3, :3]
+
+
+def frame_intrinsics(image: Any) -> np.ndarray | None:
+    """K of the image as produced (after the device's crop and scale), None when it carries no calibration."""
+    transformation = image.getTransformation()
+    if not transformation.isValid() or np.allclose(transformation.getSourceIntrinsicMatrix(), np.eye(3)):
+        return None  # a replayed video: DepthAI starts it from an identity K
+    return np.array(transformation.getIntrinsicMatrix(), dtype=np.float64)
+
+
+def is_link_loss(dai: Any, err: BaseException) -> bool:
+    """True for the errors of a device that went away and may come back (retried), False for real failures."""
+    return isinstance(err, dai.XLinkError) or any(text in str(err) for text in LINK_LOSS_TEXTS)
 
 
 def make_frame_sink(dai: Any) -> type:
@@ -94,14 +120,14 @@ def make_frame_sink(dai: Any) -> type:
             self.imu.setBlocking(False)
             self.imu.setMaxSize(50)
             self.slot: LatestFrameSlot | None = None
-            self.intrinsics: np.ndarray | None = None
+            self.cam_R_imu = np.eye(3)
             self.seq = 0
 
         def run(self) -> None:
             while self.isRunning():
                 try:
                     group = self.frames.get()
-                except RuntimeError:
+                except dai.MessageQueue.QueueException:
                     return  # the pipeline stopped: the queue was closed
                 self.slot.put(self.to_frame(group, self.imu.tryGetAll() if self.imu.isConnected() else []))
 
@@ -114,8 +140,8 @@ def make_frame_sink(dai: Any) -> type:
                 timestamp_ns=timestamp_ns(rgb_msg.getTimestamp()),
                 seq=self.seq,
                 depth=depth,
-                imu=imu_samples(imu),
-                intrinsics=self.intrinsics,
+                imu=imu_samples(imu, self.cam_R_imu),
+                intrinsics=frame_intrinsics(rgb_msg),
             )
             self.seq += 1
             return frame
@@ -140,31 +166,40 @@ def build_pipeline(dai: Any, request: OakRequest, slot: LatestFrameSlot) -> tupl
         replay.setFps(request.fps)
         manip = pipeline.create(dai.node.ImageManip)
         manip.setRunOnHost(True)
-        manip.initialConfig.setOutputSize(*size)
+        manip.initialConfig.setOutputSize(*size, dai.ImageManipConfig.ResizeMode.CENTER_CROP)
         manip.initialConfig.setFrameType(dai.ImgFrame.Type.BGR888i)
         replay.out.link(manip.inputImage)
         manip.out.link(sync.inputs["rgb"])
     else:
         camera = pipeline.create(dai.node.Camera).build(dai.CameraBoardSocket.CAM_A)
-        camera.requestOutput(size, dai.ImgFrame.Type.BGR888i, fps=request.fps).link(sync.inputs["rgb"])
+        rgb = camera.requestOutput(size, dai.ImgFrame.Type.BGR888i, dai.ImgResizeMode.CROP, fps=request.fps)
+        rgb.link(sync.inputs["rgb"])
         if request.depth:
-            left = pipeline.create(dai.node.Camera).build(dai.CameraBoardSocket.CAM_B)
-            right = pipeline.create(dai.node.Camera).build(dai.CameraBoardSocket.CAM_C)
-            stereo = pipeline.create(dai.node.StereoDepth)
-            left.requestOutput(STEREO_SIZE, fps=request.fps).link(stereo.left)
-            right.requestOutput(STEREO_SIZE, fps=request.fps).link(stereo.right)
-            stereo.setDepthAlign(dai.CameraBoardSocket.CAM_A)
-            stereo.setOutputSize(*size)
-            stereo.depth.link(sync.inputs["depth"])
+            aligned_depth(dai, pipeline, rgb, request.fps).link(sync.inputs["depth"])
         imu = pipeline.create(dai.node.IMU)
         imu.enableIMUSensor([dai.IMUSensor.ACCELEROMETER_RAW, dai.IMUSensor.GYROSCOPE_RAW], IMU_RATE_HZ)
         imu.setBatchReportThreshold(1)
         imu.setMaxBatchReports(10)
         imu.out.link(sink.imu)
-        calibration = pipeline.getDefaultDevice().readCalibration()
-        sink.intrinsics = np.array(calibration.getCameraIntrinsics(dai.CameraBoardSocket.CAM_A, *size))
+        sink.cam_R_imu = camera_rotation_from_imu(pipeline.getDefaultDevice().readCalibration(), dai)
     sync.out.link(sink.frames)
     return pipeline, sink
+
+
+def aligned_depth(dai: Any, pipeline: Any, rgb: Any, fps: float) -> Any:
+    """Stereo depth in the pixels of the `rgb` output, the DepthAI v3 way for the device's platform."""
+    left = pipeline.create(dai.node.Camera).build(dai.CameraBoardSocket.CAM_B)
+    right = pipeline.create(dai.node.Camera).build(dai.CameraBoardSocket.CAM_C)
+    stereo = pipeline.create(dai.node.StereoDepth)
+    left.requestOutput(STEREO_SIZE, fps=fps).link(stereo.left)
+    right.requestOutput(STEREO_SIZE, fps=fps).link(stereo.right)
+    if pipeline.getDefaultDevice().getPlatform() == dai.Platform.RVC4:
+        align = pipeline.create(dai.node.ImageAlign)
+        stereo.depth.link(align.input)
+        rgb.link(align.inputAlignTo)
+        return align.outputAligned
+    rgb.link(stereo.inputAlignTo)
+    return stereo.depth
 
 
 def usb_warning(dai: Any, pipeline: Any) -> str | None:
@@ -188,6 +223,7 @@ class DepthAISource(CaptureThreadSource):
                 "no OAK device found: check the USB cable, power and udev rules (or use --camera /dev/videoN)"
             )
         self.reconnects = 0
+        self._link_lost = False  # reported once per outage
         super().__init__("oak-supervisor")
 
     def _run_once(self) -> None:
@@ -197,6 +233,9 @@ class DepthAISource(CaptureThreadSource):
             if warning:
                 print(f"vista-edge: warning: {warning}", file=sys.stderr)
         pipeline.start()
+        if self._link_lost:
+            print("vista-edge: OAK is back", file=sys.stderr)
+            self._link_lost = False
         try:
             while pipeline.isRunning() and not self._stop.is_set():
                 time.sleep(0.05)
@@ -209,15 +248,18 @@ class DepthAISource(CaptureThreadSource):
             try:
                 self._run_once()
             except RuntimeError as err:
-                if "X_LINK" not in str(err) or self.request.replay_video is not None:
+                if not is_link_loss(self.dai, err) or self.request.replay_video is not None:
                     error = CameraError(f"OAK pipeline failed: {err}")
                     break
-                print(f"vista-edge: warning: OAK link lost ({err}); reconnecting", file=sys.stderr)
+                if not self._link_lost:
+                    warning = f"OAK link lost ({err}); retrying every {RECONNECT_S:g} s until it is back"
+                    print(f"vista-edge: warning: {warning}", file=sys.stderr)
+                self._link_lost = True
                 self._stop.wait(RECONNECT_S)
                 self.reconnects += 1
                 continue
-            if self.request.replay_video is not None:
-                break  # the recording ended
+            if self.request.replay_video is not None or self._stop.is_set():
+                break  # the recording ended, or we were closed
             print("vista-edge: warning: OAK pipeline stopped; reconnecting", file=sys.stderr)
             self._stop.wait(RECONNECT_S)
             self.reconnects += 1
