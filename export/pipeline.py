@@ -40,6 +40,7 @@ from vista_edge.contract import (
 )
 from vista_edge.errors import ModelError, OutputError
 from vista_edge.output_folder import nearest_existing, remove_entries, require_writable
+from vista_edge.phases import announce
 from vista_edge.preprocess import normalize
 from vista_edge.staging import publish, remove_stale_staging, staged_folder
 from vista_edge.stop import stop_signals
@@ -71,6 +72,7 @@ class ExportResult:
 def stage(progress: Progress, name: str) -> Iterator[None]:
     """One progress line per stage, with its wall time; a stop signal that an import swallowed ends it here."""
     stop_signals().check()
+    announce("vista-export", name)
     start = time.perf_counter()
     yield
     progress(f"{name:<28} {time.perf_counter() - start:7.1f} s")

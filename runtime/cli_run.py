@@ -15,18 +15,16 @@ import logging
 import sys
 import time
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
+from runtime.inputs import open_frontend, open_source
 from runtime.live.options import add_live_arguments, wants_live
-from vista_edge.errors import InputError
+from runtime.run_summary import run_summary
 from vista_edge.output_folder import prepare_output_folder
 from vista_edge.phases import announce
 from vista_edge.stop import stop_signals
 
 PROGRAM = "vista-edge"
-REPO_MODELS = Path(__file__).resolve().parents[1] / "models"
-DEFAULT_MODEL = REPO_MODELS / "tiny"
 log = logging.getLogger("vista_edge")
 
 
@@ -72,35 +70,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     return run(args)
 
 
-def open_source(args: argparse.Namespace) -> Any:
-    """The recorded FrameSource the arguments name."""
-    from runtime.sources import recorded
-
-    if args.images:
-        return recorded.open_images(args.images)
-    if args.video:
-        return recorded.VideoSource(args.video)
-    if args.tum:
-        return recorded.open_tum(args.tum)
-    if args.euroc:
-        return recorded.open_euroc(args.euroc)
-    raise InputError("no input given: use --images GLOB, --video FILE, --tum DIR or --euroc DIR (or a camera option)")
-
-
-def open_frontend(model: str | None, threads: int | None = None) -> Any:
-    """The ONNX frontend of `model`, or the bundled tiny model with a warning."""
-    from runtime.frontend import OnnxFrontend
-
-    if model is None:
-        print(
-            f"{PROGRAM}: warning: no --model given, using the bundled tiny random model: its poses mean nothing; "
-            "export a real checkpoint with vista-export and pass --model DIR",
-            file=sys.stderr,
-        )
-        model = str(DEFAULT_MODEL)
-    return OnnxFrontend(model, threads=threads)
-
-
 def run(args: argparse.Namespace) -> int:
     """The recorded run; returns 0, or 130 when a SIGINT stopped it."""
     from runtime.progress import ProgressLine
@@ -139,9 +108,10 @@ def run(args: argparse.Namespace) -> int:
     abandoned = final_pgo(sequence.slam)
     wall = time.perf_counter() - start
     slam = sequence.slam
-    summary = run_summary(slam, wall, signals.first is not None, sequence.restarted_in_stride, args)
+    summary = run_summary(slam, wall, signals.first is not None, sequence.restarted_in_stride, args.model)
     summary["stopped_by"] = signals.first or "end of input"
     summary["final_pgo_abandoned"] = abandoned
+    summary["max_view_num_reached_at_frame"] = sequence.cap_frame
     names = source.view_names() if hasattr(source, "view_names") else []
     announce(PROGRAM, "write")
     write_output_folder(collect_results(slam, names, summary), args.output)  # stop signals wait for it
@@ -168,25 +138,3 @@ def final_pgo(slam: Any) -> bool:
         print(f"{PROGRAM}: second stop: final PGO abandoned, writing the poses from before it", file=sys.stderr)
         return True
     return False
-
-
-def run_summary(slam: Any, wall: float, interrupted: bool, restarted: bool, args: argparse.Namespace) -> dict:
-    """summary.json: counts, per-stage seconds (the paper's timing table), FPS and the config."""
-    import dataclasses
-
-    stats = slam.stats()
-    return {
-        "frames": stats.frames,
-        "keyframes": stats.keyframes,
-        "loops_accepted": stats.loops_accepted,
-        "loops_rejected": stats.loops_rejected,
-        "passes_rejected": stats.passes_rejected,
-        "pgo_runs": stats.pgo_runs,
-        "stage_seconds": dict(stats.stage_seconds),
-        "wall_seconds": wall,
-        "fps": stats.frames / wall if wall > 0 else 0.0,
-        "interrupted": interrupted,
-        "restarted_in_stride": restarted,
-        "model": args.model or str(DEFAULT_MODEL),
-        "config": dataclasses.asdict(slam.config),
-    }

@@ -2,15 +2,19 @@
 
 The oracle answers for frame indices, the protocol hands over images: `encode()` looks the
 preprocessed image up among the sequence's frames (hashing each frame's 224 crop once).
-`render_sequence()` renders a scenes-tool sequence once into `.cache/scenes/` (ignored by
-git) and reuses it in later sessions.
+`render_sequence()` renders a scenes-tool sequence once into the user cache
+(`$XDG_CACHE_HOME/vista-edge/scenes/<tool version>/`, default `~/.cache`), shared by every
+clone and session; the tool version is a hash of its sources, so a changed tool renders anew.
 """
 
 from __future__ import annotations
 
 import hashlib
+import os
+import shutil
 import subprocess
 import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,23 +29,56 @@ if str(SCENES_TOOL) not in sys.path:
 
 from oracle import OracleFrontend  # the tool is a folder of scripts, not a package
 
-CACHE = REPO / ".cache" / "scenes"
+LEGACY_CACHE = REPO / ".cache" / "scenes"  # where renders lived before the user cache
+
+
+def scenes_version() -> str:
+    """Hash of the scenes tool's sources and requirements: a render is valid for this version only."""
+    digest = hashlib.blake2b(digest_size=8)
+    for path in sorted(SCENES_TOOL.glob("*.py")) + [SCENES_TOOL / "requirements.txt"]:
+        digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
+def scenes_cache() -> Path:
+    """The render cache of this tool version, outside the repository."""
+    root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return root / "vista-edge" / "scenes" / scenes_version()
+
+
 # The official images-only loader trims 10 px per side before the resize; so does vista_edge.
 EDGE_TRIM = 10
 PATCH = 16
 
 
 def render_sequence(name: str) -> Path:
-    """Path of the rendered sequence `name` (e.g. 'loop2'), rendering it first if needed (~2 min)."""
-    folder = CACHE / name
-    if not (folder / "gt.npz").is_file():
-        CACHE.mkdir(parents=True, exist_ok=True)
-        subprocess.run(
-            [sys.executable, str(SCENES_TOOL / "make_sequences.py"), "--only", name, "--out", str(CACHE)],
-            check=True,
-            cwd=SCENES_TOOL,
-            capture_output=True,
-        )
+    """Path of the rendered sequence `name` (e.g. 'loop2'), rendering it first if needed (~2 min).
+
+    A render goes to a staging folder and is renamed into place when complete, so concurrent
+    sessions never read half a sequence. A complete render in the old in-repo `.cache/scenes`
+    is copied over instead of rendered again (it is left where it is).
+    """
+    cache = scenes_cache()
+    folder = cache / name
+    if (folder / "gt.npz").is_file():
+        return folder
+    cache.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=f".{name}.partial-", dir=cache) as staging:
+        legacy = LEGACY_CACHE / name
+        if (legacy / "gt.npz").is_file() and (legacy / "README.md").is_file():
+            shutil.copytree(legacy, Path(staging) / name)
+        else:
+            subprocess.run(
+                [sys.executable, str(SCENES_TOOL / "make_sequences.py"), "--only", name, "--out", staging],
+                check=True,
+                cwd=SCENES_TOOL,
+                capture_output=True,
+            )
+        try:
+            os.replace(Path(staging) / name, folder)
+        except OSError:  # another session finished the same render first
+            if not (folder / "gt.npz").is_file():
+                raise
     return folder
 
 

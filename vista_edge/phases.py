@@ -2,8 +2,8 @@
 
 `VISTA_EDGE_PHASES=1` prints `vista-edge: phase: NAME` at every boundary (start, model,
 frames, final-pgo, write, done). A harness waits for that line and then sends its signal, so a
-fault test never depends on sleeps. `VISTA_EDGE_HOLD_PHASE=NAME` additionally makes the run
-wait at that boundary until a stop signal arrives (at most `HOLD_MAX_S`): a stop "mid-phase"
+fault test never depends on sleeps. `VISTA_EDGE_HOLD_PHASE=NAME[,NAME…]` additionally makes the
+run wait at those boundaries until a stop signal arrives (at most `HOLD_MAX_S`): a stop "mid-phase"
 then lands inside the phase every time, however fast the machine is.
 """
 
@@ -26,7 +26,7 @@ def announce(program: str, name: str) -> None:
     if not os.environ.get(PHASES_ENV):
         return
     print(f"{program}: phase: {name}", file=sys.stderr, flush=True)
-    if os.environ.get(HOLD_ENV) == name:
+    if name in os.environ.get(HOLD_ENV, "").split(","):
         signals = stop_signals()
         seen = len(signals.received)
         deadline = time.monotonic() + HOLD_MAX_S

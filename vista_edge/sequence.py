@@ -4,6 +4,10 @@ The driver owns what a single `Slam` cannot: `flow_stride` restarts the whole se
 `stride` mode when flow keyframing yields more than `max_view_num` keyframes, and the time
 spent reading frames is charged to the `load` stage. `SequenceRun.slam` is always the
 current pipeline, so an interrupted run can still write what it computed.
+
+When plain `flow` (or `stride` without a frame count) passes `max_view_num`, `Slam` stops taking
+keyframes, as the official does; the driver still reads the input to its end, so `frames` counts
+every frame of the recording and `cap_frame` says where keyframing stopped (None: it never did).
 """
 
 from __future__ import annotations
@@ -44,6 +48,7 @@ class SequenceRun:
         self.on_step = on_step
         self.retrieval = retrieval
         self.restarted_in_stride = False
+        self.cap_frame: int | None = None
         self.slam = self._new_slam(self.config)
 
     def _new_slam(self, config: SlamConfig) -> Slam:
@@ -59,6 +64,7 @@ class SequenceRun:
         """Process every frame without the final PGO (the CLI runs that where a second stop may cut it)."""
         while not self._one_pass():
             self.restarted_in_stride = True
+            self.cap_frame = None
             self.slam = self._new_slam(self.config.replace(keyframe_detection="stride"))
         return self.slam
 
@@ -77,5 +83,5 @@ class SequenceRun:
                 self.on_step(self.slam, result)
             if result.needs_stride_restart:
                 return False
-            if result.stopped:
-                return True
+            if result.stopped and self.cap_frame is None:
+                self.cap_frame = result.frame_index
