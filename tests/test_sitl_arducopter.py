@@ -7,9 +7,11 @@ its SERIAL1 on loopback, exactly as a companion computer would.
 
 from __future__ import annotations
 
+import socket
 import threading
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -22,6 +24,13 @@ from runtime.outputs.mavlink import GpsOrigin, MavlinkConfig, MavlinkOutput
 from runtime.outputs.sample import PoseSample
 
 pytestmark = pytest.mark.slow
+
+
+def free_tcp_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
 
 POSE_RATE_HZ = 30.0
 # Where the still camera sits in the local FRD frame: off the origin, so "follows the pose" is a real check.
@@ -70,28 +79,40 @@ class StillCamera:
         self.output.close()
 
 
+@dataclass(frozen=True)
+class Copter:
+    sitl: Sitl
+    camera: StillCamera  # vista-edge's MAVLink output on SERIAL1 (UDP), fed a still pose
+    serial2_tcp_port: int  # SITL's SERIAL2, a TCP server
+
+
 @pytest.fixture(scope="module")
-def copter(tmp_path_factory) -> Iterator[tuple[Sitl, StillCamera]]:
-    """SITL configured from the README, with vista-edge's MAVLink output on its companion port."""
+def copter(tmp_path_factory) -> Iterator[Copter]:
+    """SITL configured from the README, with vista-edge's MAVLink output on its companion port.
+
+    SERIAL2 is a TCP server too, for the `tcp:` link test.
+    """
     port = free_udp_port()
     parameters = {
         ("SERIAL1_PROTOCOL" if name.startswith("SERIAL") else name): value
         for name, value in readme_ardupilot_parameters().items()
     }
-    with running_sitl(tmp_path_factory.mktemp("sitl"), f"udpclient:127.0.0.1:{port}") as sitl:
+    serial2 = free_tcp_port()
+    workdir = tmp_path_factory.mktemp("sitl")
+    with running_sitl(workdir, f"udpclient:127.0.0.1:{port}", extra=("--serial2", f"tcp:{serial2}")) as sitl:
         sitl.configure(parameters)
         config = MavlinkConfig(parse_endpoint(f"udpin:127.0.0.1:{port}"), gps_origin=ORIGIN)
         camera = StillCamera(MavlinkOutput(config))
         try:
             sitl.stream(mavutil.mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 10)
             sitl.stream(mavutil.mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT, 5)
-            yield sitl, camera
+            yield Copter(sitl, camera, serial2)
         finally:
             camera.close()
 
 
 def test_still_camera_on_the_pad_is_fused_and_arms(copter):
-    sitl, camera = copter
+    sitl, camera = copter.sitl, copter.camera
     assert sitl.wait_text(r"EKF3 IMU0 origin set", 20.0), sitl.texts()  # --gps-origin, sent from the start
     refused = time.monotonic()
     assert not sitl.arm(timeout_s=2.0), "armed with no vision stream"
@@ -128,7 +149,7 @@ def test_still_camera_on_the_pad_is_fused_and_arms(copter):
 
 
 def test_stream_loss_stops_aiding_and_its_return_is_fused_again(copter):
-    sitl, camera = copter
+    sitl, camera = copter.sitl, copter.camera
     camera.streaming.set()
     assert sitl.wait_text(FUSED_TEXT, 20.0), sitl.texts()
     stopped = time.monotonic()
@@ -140,3 +161,16 @@ def test_stream_loss_stops_aiding_and_its_return_is_fused_again(copter):
     time.sleep(1.5)
     recent = np.array([[m.x, m.y, m.z] for m in sitl.of_type("LOCAL_POSITION_NED", time.monotonic() - 1.0)])
     np.testing.assert_allclose(np.median(recent, axis=0), STILL_POSITION, atol=0.1)
+
+
+def test_a_tcp_link_reaches_the_same_autopilot(copter):
+    output = MavlinkOutput(MavlinkConfig(parse_endpoint(f"tcp:127.0.0.1:{copter.serial2_tcp_port}")))
+    try:
+        deadline = time.monotonic() + 10.0
+        while output.state.attitude is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert output.state.target_system == 1
+        assert output.state.attitude is not None, "no ATTITUDE over tcp: (requested with SET_MESSAGE_INTERVAL)"
+    finally:
+        output.close()
+    assert output.counts.by_message.get("HEARTBEAT", 0) >= 1 and output.counts.link_down == 0
