@@ -94,17 +94,22 @@ def _names(keys: list[str]) -> str:
     return shown + (", ..." if len(keys) > _SHOWN_KEYS else "")
 
 
-def _check_match(state: Mapping[str, torch.Tensor], expected: Mapping[str, torch.Tensor], path: Path) -> None:
+def _check_match(
+    state: Mapping[str, torch.Tensor], expected: Mapping[str, torch.Tensor], path: Path, overridden: str = ""
+) -> None:
+    """Keys and shapes must match exactly; with `overridden` (the user's --override values) a
+    mismatch blames those values, since the checkpoint alone was consistent."""
+    blame = (
+        f"the checkpoint does not match --override {overridden}: drop or correct it"
+        if overridden
+        else "not a ViSTA STA checkpoint"
+    )
     missing = [k for k in expected if k not in state]
     if missing:
-        raise CheckpointError(
-            f"{path}: {len(missing)} STA keys missing ({_names(missing)}); not a ViSTA STA checkpoint"
-        )
+        raise CheckpointError(f"{path}: {len(missing)} STA keys missing ({_names(missing)}); {blame}")
     unexpected = [k for k in state if k not in expected]
     if unexpected:
-        raise CheckpointError(
-            f"{path}: {len(unexpected)} unexpected keys ({_names(unexpected)}); not a ViSTA STA checkpoint"
-        )
+        raise CheckpointError(f"{path}: {len(unexpected)} unexpected keys ({_names(unexpected)}); {blame}")
     wrong = [k for k in expected if tuple(state[k].shape) != tuple(expected[k].shape)]
     if wrong:
         key = wrong[0]
@@ -129,7 +134,8 @@ def build_model(
     config = apply_overrides(config, stored_config or {}, "checkpoint config", strict=False)
     config = apply_overrides(config, overrides or {}, "--override", strict=True)
     model = STA(config)
-    _check_match(state, model.state_dict(), Path(where))
+    overridden = " ".join(f"{key}={value}" for key, value in (overrides or {}).items())
+    _check_match(state, model.state_dict(), Path(where), overridden)
     model.load_state_dict({k: v.float() for k, v in state.items()}, strict=True)
     return model.eval(), config
 

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from vista_edge.errors import OutputError
+from vista_edge.json_safe import finite
 
 if TYPE_CHECKING:
     from vista_edge.evaluation import AteResult
@@ -54,18 +55,34 @@ def run(args: argparse.Namespace) -> int:
     from vista_edge.formats import read_tum
 
     result = evaluate_ate(read_tum(args.est), read_tum(args.gt), align=args.align, max_dt=args.max_dt)
-    plot_path = args.plot
-    if plot_path is None and not (args.json or args.no_plot):
-        plot_path = args.est.with_suffix(".ate.png")
-    if plot_path is not None:
-        draw_plot(result, plot_path, title=f"{args.est.name} vs {args.gt.name} ({args.align})")
+    # the numbers first: a plot that cannot be written must not cost them
     if args.json:
-        print(json.dumps(result.summary()))
+        print(json.dumps(finite(result.summary()), allow_nan=False), flush=True)
+    else:
+        print(format_table(result.summary(), args.align), flush=True)
+    default_plot = args.est.with_suffix(".ate.png")
+    if args.plot is None and (args.json or args.no_plot):
         return 0
-    print(format_table(result.summary(), args.align))
-    if plot_path is not None:
+    plot_path = plot_target(args.plot, default_plot)
+    try:
+        draw_plot(result, plot_path, title=f"{args.est.name} vs {args.gt.name} ({args.align})")
+    except OutputError as err:
+        if args.plot is not None:
+            raise
+        print(f"{PROGRAM}: warning: no plot: {err}", file=sys.stderr)
+        return 0
+    if not args.json:
         print(f"plot: {plot_path}")
     return 0
+
+
+def plot_target(requested: Path | None, default: Path) -> Path:
+    """Where the plot goes: the default, a folder's `<estimate>.ate.png`, or the path with `.png` added."""
+    if requested is None:
+        return default
+    if requested.is_dir():
+        return requested / default.name
+    return requested if requested.suffix else requested.with_name(requested.name + ".png")
 
 
 def format_table(summary: dict[str, float | int], align: str) -> str:

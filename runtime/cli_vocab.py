@@ -8,6 +8,7 @@ robot's own surroundings works for loop closure. Images are preprocessed like SL
 from __future__ import annotations
 
 import argparse
+import glob
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -38,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
 
     extractor = cv2.ORB_create()
     descriptor_sets = []
-    for path in args.images:
+    for path in expand_images(args.images):
         bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if bgr is None:
             raise InputError(f"cannot read image {path}: pass PNG or JPEG files")
@@ -50,6 +51,20 @@ def run(args: argparse.Namespace) -> int:
     print(f"{args.output}: {vocabulary.n_words} words from {features} ORB features of {len(descriptor_sets)} images")
     print(f"use it for loop closure with the setting vocab_path: {args.output}")
     return 0
+
+
+def expand_images(items: Sequence[Path]) -> list[Path]:
+    """The image arguments with quoted globs ('dir/*.png', which the shell left alone) expanded, sorted."""
+    paths: list[Path] = []
+    for item in items:
+        if item.exists() or not glob.has_magic(str(item)):
+            paths.append(item)
+            continue
+        matches = sorted(Path(p) for p in glob.glob(str(item)) if Path(p).is_file())
+        if not matches:
+            raise InputError(f"{item} matches no files: check the folder and the pattern")
+        paths += matches
+    return paths
 
 
 def main(argv: Sequence[str] | None = None) -> int:

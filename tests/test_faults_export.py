@@ -53,3 +53,14 @@ def test_a_stop_during_export_leaves_no_staging_folder(tmp_path: Path, number: s
     assert "Traceback" not in run.stderr and f"stopped by {number.name}" in run.stderr
     assert not out.exists()
     assert_no_temporaries(out)
+
+
+def test_an_override_the_checkpoint_does_not_match_blames_the_override(tmp_path: Path) -> None:
+    import torch
+
+    from export.tiny import tiny_state_dict
+
+    checkpoint = tmp_path / "tiny.pth"
+    torch.save({"model": tiny_state_dict()}, checkpoint)  # the tiny decoder has 4 blocks
+    run = run_to_end("vista-export", str(checkpoint), "-o", str(tmp_path / "m"), "--override", "dec_depth=3")
+    assert_one_line_error(run, "does not match --override dec_depth=3", program="vista-export")

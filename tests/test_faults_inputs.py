@@ -63,6 +63,15 @@ def test_bad_config_is_one_line_naming_the_line(tum: Path, tmp_path: Path, text:
     assert_one_line_error(run, fragment)
 
 
+def test_a_model_file_instead_of_its_folder_names_the_folder(tum: Path, tmp_path: Path) -> None:
+    from conftest import TINY_MODEL
+
+    run = _run("--tum", str(tum), "-o", str(tmp_path / "out"), "--model", str(TINY_MODEL / "manifest.json"))
+    assert_one_line_error(
+        run, f"is a file: --model takes the export folder that holds manifest.json (here perhaps {TINY_MODEL})"
+    )
+
+
 def test_flow_keyframing_reads_every_frame_past_max_view_num(tum: Path, tmp_path: Path) -> None:
     """The sample moves > 5 px between most frames: plain flow passes max_view_num and keeps reading."""
     config = tmp_path / "flow.yaml"

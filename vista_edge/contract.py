@@ -257,6 +257,11 @@ def _signature(io: GraphIO) -> tuple:
 def read_manifest(folder: Path | str) -> Manifest:
     """Load `folder/manifest.json`; a missing or malformed file is a ModelError naming the fix."""
     path = Path(folder) / MANIFEST_NAME
+    if Path(folder).is_file():
+        raise ModelError(
+            f"model {folder} is a file: --model takes the export folder that holds manifest.json "
+            f"(here perhaps {Path(folder).parent})"
+        )
     if not Path(folder).is_dir():
         raise ModelError(f"model folder {folder} does not exist; export one with vista-export CHECKPOINT -o {folder}")
     if not path.is_file():
