@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import shutil
@@ -79,16 +80,17 @@ def test_oracle_run_streams_a_tracked_pose_for_every_frame(tmp_path):
     # a quarter speed: 2 s of the flight at 7.5 Hz, which a loaded machine still keeps up with (no drops)
     argv = ["--tum", str(folder), "--realtime", "--realtime-speed", "0.25", "--duration", "8", "-o", str(tmp_path)]
     argv += ["--mavlink", f"udpout:127.0.0.1:{listener.port}", "--allow-unscaled", "--level-wait", "0", "-q"]
-    assert app.run_live(build_parser().parse_args(argv), frontend=oracle) == 0
+    assert app.run_live(build_parser().parse_args(argv), frontend_factory=functools.partial(OracleAdapter, folder)) == 0
     reader = listener.close()
     summary = json.loads((tmp_path / "live_summary.json").read_text())
     odometry = reader.of_type("ODOMETRY")
-    assert summary["poses"] == summary["frames"] >= 40  # one pose per frame, none held back
-    assert len(odometry) == summary["links"]["mavlink"]["poses_sent"] >= 0.95 * summary["poses"]
+    assert summary["tracked"] + summary["lost"] == summary["frames"] >= 40  # one pose per frame, none held back
+    assert len(odometry) == summary["links"]["mavlink"]["count"] >= 0.95 * summary["frames"]
     assert np.all(np.diff([m.time_usec for m in odometry]) > 0)
     tracked = [m for m in odometry if m.quality > 0]
     assert len(tracked) >= 0.5 * len(odometry), f"only {len(tracked)} of {len(odometry)} frames tracked"
-    assert len(np.loadtxt(tmp_path / "live_poses.tum")) == summary["poses"]
+    assert len(np.loadtxt(tmp_path / "live_poses.tum")) == summary["tracked"]  # tracked poses only
+    assert len(np.loadtxt(tmp_path / "live_poses.csv", delimiter=",", skiprows=1)) == summary["frames"]
     assert (tmp_path / "trajectory.npy").is_file() and (tmp_path / "summary.json").is_file()
     assert summary["keyframe_switches"] >= 3
     # no loop in 2 s of flight: keyframe switches (but the first, which starts the stream) are blended,
@@ -103,9 +105,9 @@ def test_oracle_run_streams_a_tracked_pose_for_every_frame(tmp_path):
 def tracked_ate(folder, oracle: OracleAdapter) -> tuple[float, float]:
     """(ATE of the tracked streamed poses, length of the true path over them), metres."""
     rows = np.loadtxt(folder / "live_poses.csv", delimiter=",", skiprows=1)
-    good = rows[rows[:, 9] > 0]
+    good = rows[rows[:, 10] > 0]
     truth = np.array([oracle.sequence.pose(int(seq))[:3, 3] for seq in good[:, 0]])
-    return sim3_ate(good[:, 2:5], truth), float(np.sum(np.linalg.norm(np.diff(truth, axis=0), axis=1)))
+    return sim3_ate(good[:, 3:6], truth), float(np.sum(np.linalg.norm(np.diff(truth, axis=0), axis=1)))
 
 
 def test_whole_oracle_flight_with_its_loop_closure_resets_a_few_times_at_most(tmp_path):
@@ -114,7 +116,7 @@ def test_whole_oracle_flight_with_its_loop_closure_resets_a_few_times_at_most(tm
     oracle = OracleAdapter(folder)
     argv = ["--tum", str(folder), "--realtime", "--realtime-speed", "0.5", "-o", str(tmp_path)]
     argv += ["--udp-json", f"127.0.0.1:{free_udp_port()}", "--allow-unscaled", "-q"]
-    assert app.run_live(build_parser().parse_args(argv), frontend=oracle) == 0
+    assert app.run_live(build_parser().parse_args(argv), frontend_factory=functools.partial(OracleAdapter, folder)) == 0
     summary = json.loads((tmp_path / "live_summary.json").read_text())
     assert summary["keyframe_switches"] >= 100 and summary["stopped_by"] == "end of input"
     assert summary["resets"] <= 3, summary["resets_by_reason"]  # the old stream reset ~70 times here
@@ -165,8 +167,8 @@ def test_cli_video_realtime_tiny_model_streams_then_stops_cleanly(tmp_path, stop
         assert (out / name).is_file(), name
     odometry = reader.of_type("ODOMETRY")
     # the link sends the newest sample only: under load one may be replaced before it leaves
-    assert len(odometry) == summary["links"]["mavlink"]["poses_sent"] >= 0.95 * summary["poses"]
-    assert summary["poses"] >= 30
+    assert len(odometry) == summary["links"]["mavlink"]["count"] >= 0.95 * summary["frames"]
+    assert summary["frames"] >= 30
     spacing_s = np.diff([m.time_usec for m in odometry]) * 1e-6
     assert np.all(spacing_s > 0) and np.median(spacing_s) == pytest.approx(1 / 30, abs=0.01)
     assert reader.of_type("HEARTBEAT")

@@ -1,36 +1,69 @@
-"""SlamBackend: a pose-graph update says whether a loop closure is behind it (a reset may follow)."""
+"""SlamBackend in live mode: anchors first, deferred work after, versioned snapshots, no keyframe cap."""
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import numpy as np
+from test_slam_graph import ExactFrontend, frames
 
 from runtime.live.keyframes import SlamBackend
+from runtime.live.pipeline import ShedLoad, live_config
 from runtime.sources.base import Frame
+from vista_edge.slam import Slam
 
 
-class ScriptedSlam:
-    """Steps that report (optimized, loops accepted so far), with no keyframes to hand over."""
-
-    keyframe_count = 0
-
-    def __init__(self, script: list[tuple[bool, int]]) -> None:
-        self.script = iter(script)
-        self.loops = 0
-
-    def step(self, rgb, timestamp):
-        optimized, self.loops = next(self.script)
-        return SimpleNamespace(is_keyframe=False, optimized=optimized, view_id=None)
-
-    def stats(self):
-        return SimpleNamespace(loops_accepted=self.loops)
+def live_backend(count: int, **overrides) -> SlamBackend:
+    config = {"keyframe_detection": "stride", "stride": 1, "loop_closure": False, **overrides}
+    return SlamBackend(Slam(ExactFrontend(count), config, live=True))
 
 
-def test_only_the_first_pose_graph_update_after_an_accepted_loop_is_a_loop_closure():
-    # a loop is accepted at step 1; background PGO applies its result two steps later
-    script = [(True, 0), (False, 1), (False, 1), (True, 1), (True, 1), (True, 2)]
-    backend = SlamBackend(ScriptedSlam(script))
-    frame = Frame(rgb=np.zeros((8, 8, 3), np.uint8), timestamp_ns=0, seq=0)
-    updates = [backend.process(frame) for _ in script]
-    assert [None if u is None else u.loop_closure for u in updates] == [False, None, None, True, False, True]
+def as_frames(count: int) -> list[Frame]:
+    return [Frame(rgb=rgb, timestamp_ns=int(stamp * 1e9), seq=k) for k, (rgb, stamp) in enumerate(frames(count))]
+
+
+def test_a_keyframe_is_published_after_its_first_pass_and_the_rest_waits():
+    backend = live_backend(6)
+    snapshots = [backend.take_frame(frame) for frame in as_frames(5)]
+    anchors = [s.anchor for s in snapshots if s is not None and s.anchor is not None]
+    assert [a.keyframe_id for a in anchors] == [1, 2, 3]  # view 0 gets its pointmap with view 1's pass
+    assert backend.backlog == 1 + 2  # the older neighbour passes of views 2 and 3 (neighbor_edge_num 3)
+    generations = [s.generation for s in snapshots if s is not None]
+    assert generations == sorted(generations) and len(set(generations)) == len(generations)
+    while backend.backlog:
+        backend.run_deferred()
+    assert backend.slam.keyframe_count == 4
+
+
+def test_anchor_poses_are_sim3_and_the_snapshot_carries_the_newest_keyframes():
+    backend = live_backend(12)
+    last = None
+    for frame in as_frames(12):
+        last = backend.take_frame(frame) or last
+    scale = np.cbrt(np.linalg.det(last.anchor.world_T_cam[:3, :3]))
+    assert last.anchor.world_T_cam.shape == (4, 4) and scale > 0
+    assert sorted(last.world_T_keyframes) == list(range(3, 11))  # the newest 8
+
+
+def test_live_mode_has_no_keyframe_cap():
+    """Past max_view_num a live run keeps making keyframes (the official cap stops a recorded run)."""
+    backend = ShedLoad(live_backend(30, max_view_num=10))
+    anchors = 0
+    for frame in as_frames(30):
+        snapshot = backend.take_frame(frame)
+        anchors += int(snapshot is not None and snapshot.anchor is not None)
+        while backend.backlog:
+            backend.run_deferred()
+    assert anchors == 28 and backend.slam.keyframe_count == 29
+
+
+def test_a_user_yaml_starts_from_the_live_preset(tmp_path):
+    yaml = tmp_path / "mine.yaml"
+    yaml.write_text("stride: 7\n", encoding="utf-8")
+    config = live_config(str(yaml))
+    assert config.stride == 7 and config.keyframe_detection == "flow" and config.pgo_every == 100
+
+
+def test_under_load_extra_neighbour_passes_give_way():
+    backend = ShedLoad(live_backend(12), max_units=3)
+    for frame in as_frames(12):
+        backend.take_frame(frame)
+    assert backend.backlog <= 3 and backend.slam.stats().passes_shed > 0

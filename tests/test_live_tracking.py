@@ -1,4 +1,4 @@
-"""Per-frame LK + PnP tracking on rendered room frames with exact ground truth."""
+"""Local-map tracking on rendered room frames with exact ground truth: accuracy, hand-over, Sim(3) corrections."""
 
 from __future__ import annotations
 
@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 from oracle_frontend import EDGE_TRIM, render_sequence
 
-from runtime.live.frames import rigid
-from runtime.live.tracking import FrameTracker, KeyframeTarget
+from runtime.live.tracking import FrameTracker, KeyframeAnchor, transform_pose
 from vista_edge.geometry import so3
 from vista_edge.preprocess import crop_resize, grey
 
@@ -20,20 +19,23 @@ def scene():
 
     folder = render_sequence("loop2")
     oracle = OracleFrontend(str(folder), seed=0, edge=EDGE_TRIM)
-    greys = [grey(crop_resize(oracle.seq.rgb(k))) for k in range(40)]
+    greys = [grey(crop_resize(oracle.seq.rgb(k))) for k in range(60)]
     return oracle, greys
 
 
-def target_at(scene, k: int, world_T_cam: np.ndarray | None = None) -> KeyframeTarget:
+def anchor_at(scene, k: int, scale: float = 1.0) -> KeyframeAnchor:
+    """Keyframe k with exact depth divided by `scale` and a Sim(3) pose that scales it back."""
     oracle, greys = scene
     out = oracle(k, k + 1)
-    return KeyframeTarget(
+    pose = oracle.seq.pose(k).copy()
+    pose[:3, :3] *= scale
+    return KeyframeAnchor(
         keyframe_id=k,
         grey=greys[k],
-        depth=out["gt"]["depth_i"].astype(np.float32),
+        depth=(out["gt"]["depth_i"] / scale).astype(np.float32),
         conf=out["conf_i"],
         K=out["K"],
-        world_T_cam=oracle.seq.pose(k) if world_T_cam is None else world_T_cam,
+        world_T_cam=pose,
         capture_ns=k * FRAME_NS,
     )
 
@@ -43,64 +45,69 @@ def errors(estimate: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
     return float(np.linalg.norm(estimate[:3, 3] - truth[:3, 3])), float(rotation)
 
 
-def test_every_frame_gets_an_accurate_pose(scene):
-    oracle, greys = scene
+def started(scene, k: int = 0, scale: float = 1.0) -> FrameTracker:
     tracker = FrameTracker()
-    tracker.set_keyframe(target_at(scene, 0))
-    for k in range(1, 16):
+    tracker.add_anchor(anchor_at(scene, k, scale))
+    tracker.start(k, scene[1][k])
+    return tracker
+
+
+def test_every_frame_gets_an_accurate_pose_beyond_the_keyframe_view(scene):
+    """45 frames (1.5 s, ~50 deg of turn: the first keyframe leaves the view) on one keyframe."""
+    oracle, greys = scene
+    tracker = started(scene)
+    for k in range(1, 45):
         result = tracker.track(greys[k], k * FRAME_NS)
-        assert not result.lost and result.keyframe_id == 0
-        metres, degrees = errors(result.world_T_cam, oracle.seq.pose(k))
-        assert metres < 0.01 and degrees < 0.3
-        assert 1 <= result.quality <= 100 and result.inliers >= 0.9 * result.tracked
-        assert result.reprojection_px < 1.0 and result.median_depth > 0.5
+        assert not result.lost, f"lost at frame {k}"
+        position_m, rotation_deg = errors(result.world_T_cam, oracle.seq.pose(k))
+        assert position_m < 0.15 and rotation_deg < 3.0, (k, position_m, rotation_deg)
+    assert tracker.overlap(0) < 0.2  # the keyframe's corners are out of view: triangulated points carry it
 
 
-def test_dropped_frames_are_bridged_by_the_motion_prediction(scene):
+def test_a_late_keyframe_leads_with_the_tracks_seen_in_its_frame(scene):
     oracle, greys = scene
-    tracker = FrameTracker()
-    tracker.set_keyframe(target_at(scene, 0))
-    for k in (1, 2, 3, 7, 11, 15):  # a stalled loop: 4-frame gaps (~35 px)
-        result = tracker.track(greys[k], k * FRAME_NS)
-        assert not result.lost
-        metres, degrees = errors(result.world_T_cam, oracle.seq.pose(k))
-        assert metres < 0.02 and degrees < 0.5
+    tracker = started(scene)
+    for k in range(1, 30):
+        tracker.track(greys[k], k * FRAME_NS)
+    tracker.add_anchor(anchor_at(scene, 12))  # captured at frame 12, arriving at frame 29
+    switched = tracker.hand_over(12, greys[29])
+    assert switched is not None and switched.anchored >= 20 and tracker.newest == 12
+    position_m, rotation_deg = errors(switched.world_T_cam, oracle.seq.pose(29))
+    assert position_m < 0.05 and rotation_deg < 1.5
 
 
-def test_a_late_keyframe_is_carried_through_the_frames_since(scene):
+def test_a_sim3_correction_with_scale_moves_the_points_and_the_pose(scene):
+    """A pose-graph result that rescales the keyframe by 2 doubles the tracked positions about it."""
     oracle, greys = scene
-    tracker = FrameTracker()
-    tracker.set_keyframe(target_at(scene, 10))
-    assert [tracker.advance(g) > 100 for g in greys[11:20]] == [True] * 9
-    result = tracker.track(greys[20], 20 * FRAME_NS)
-    assert not result.lost and result.keyframe_id == 10
-    metres, degrees = errors(result.world_T_cam, oracle.seq.pose(20))
-    assert metres < 0.02 and degrees < 0.5
-
-
-def test_a_pose_graph_correction_moves_the_result_with_the_keyframe(scene):
-    oracle, greys = scene
-    tracker = FrameTracker()
-    tracker.set_keyframe(target_at(scene, 0))
+    tracker = started(scene, scale=0.5)
     before = tracker.track(greys[1], FRAME_NS).world_T_cam
-    correction = rigid(so3.exp(np.array([0.0, 0.02, 0.0])), np.array([0.05, 0.0, -0.02]))
-    tracker.update_keyframe_pose(correction @ oracle.seq.pose(0))
+    correction = np.diag([2.0, 2.0, 2.0, 1.0])
+    moved = correction @ tracker.poses[0]
+    assert np.allclose(tracker.update_poses({0: moved}), correction)
     after = tracker.track(greys[2], 2 * FRAME_NS).world_T_cam
-    metres, degrees = errors(after, correction @ oracle.seq.pose(2))
-    assert metres < 0.01 and degrees < 0.3
-    assert np.linalg.norm(after[:3, 3] - before[:3, 3]) > 0.04
+    expected = transform_pose(correction, oracle.seq.pose(2))
+    position_m, rotation_deg = errors(after, expected)
+    assert position_m < 0.03 and rotation_deg < 1.0
+    assert np.linalg.norm(after[:3, 3]) > 1.5 * np.linalg.norm(before[:3, 3]) > 0
 
 
 def test_an_unrelated_image_is_a_reported_loss(scene):
-    _, greys = scene
-    tracker = FrameTracker()
-    tracker.set_keyframe(target_at(scene, 0))
-    noise = np.random.default_rng(1).integers(0, 256, (224, 224), dtype=np.uint8)
+    tracker = started(scene)
+    noise = np.random.default_rng(0).integers(0, 255, (224, 224), dtype=np.uint8)
     result = tracker.track(noise, FRAME_NS)
     assert result.lost and result.quality == -1 and result.world_T_cam is None
-    assert tracker.track(greys[2], 2 * FRAME_NS).lost  # the tracks are gone: wait for the next keyframe
+
+
+def test_relocalisation_finds_a_keyframe_after_a_loss(scene):
+    oracle, greys = scene
+    tracker = FrameTracker()
+    tracker.add_anchor(anchor_at(scene, 0))
+    result = tracker.relocalise(greys[6], 6 * FRAME_NS)
+    assert not result.lost
+    position_m, rotation_deg = errors(result.world_T_cam, oracle.seq.pose(6))
+    assert position_m < 0.1 and rotation_deg < 2.0
 
 
 def test_no_keyframe_yet_is_lost():
-    result = FrameTracker().track(np.zeros((224, 224), np.uint8))
+    result = FrameTracker().track(np.zeros((224, 224), np.uint8), 0)
     assert result.lost and result.keyframe_id == -1

@@ -108,6 +108,7 @@ class SlamStats:
     pgo_runs: int
     loops_merged: int
     deferred_units: int
+    passes_shed: int
     last_pgo_seconds: float
     stage_seconds: Mapping[str, float]
 
@@ -148,7 +149,8 @@ class Slam:
             intrinsics_window=self.config.neighbor_edge_num + 1,
         )
         self.pgo = PgoScheduler(self.graph, background=background_pgo)
-        self._deferred: deque[tuple[int, Callable[[], None]]] = deque()  # (view, unit) in order
+        self._deferred: deque[tuple[int, str, Callable[[], None]]] = deque()  # (view, kind, unit) in order
+        self._passes_shed = 0
         self._unit_running = False  # a unit interrupted by Ctrl-C leaves its keyframe incomplete
         self._pgo_due = False  # a PGO was due but the background worker was still busy
         self._encoded: list[EncodedView] = []
@@ -233,13 +235,34 @@ class Slam:
         merged = self._merge_and_retry_pgo()
         if not self._deferred:
             return merged
-        view, unit = self._deferred.popleft()
+        _view, _kind, unit = self._deferred.popleft()
         self._unit_running = True
         unit()
         self._unit_running = False
-        if not any(v == view for v, _ in self._deferred):
-            self._complete = max(self._complete, view + 1)
+        self._advance_complete()
         return self._merge_and_retry_pgo() or merged
+
+    def shed_deferred_passes(self, max_units: int) -> int:
+        """Drop the oldest queued neighbour passes while more than `max_units` units wait; returns how many.
+
+        Live mode under sustained load: a keyframe keeps its first pass (the chain stays
+        connected) and its loop search and PGO units; only extra neighbour passes give way.
+        """
+        shed = 0
+        while len(self._deferred) > max_units:
+            oldest = next((entry for entry in self._deferred if entry[1] == "pass"), None)
+            if oldest is None:
+                break
+            self._deferred.remove(oldest)
+            shed += 1
+        self._passes_shed += shed
+        self._advance_complete()
+        return shed
+
+    def _advance_complete(self) -> None:
+        """Keyframes count as complete, in order, once none of their units is queued."""
+        waiting = self._deferred[0][0] if self._deferred else self.graph.view_count
+        self._complete = max(self._complete, waiting)
 
     @property
     def deferred_units(self) -> int:
@@ -272,13 +295,12 @@ class Slam:
         if partners:
             self._connect(i, partners[0])
         for j in partners[1:]:
-            self._deferred.append((i, functools.partial(self._connect, i, j)))
+            self._deferred.append((i, "pass", functools.partial(self._connect, i, j)))
         if self.loop_detector is not None:
-            self._deferred.append((i, functools.partial(self._close_loops, i, grey_view, encoded)))
+            self._deferred.append((i, "loops", functools.partial(self._close_loops, i, grey_view, encoded)))
         if self.graph.view_count % self.config.pgo_every == 0:
-            self._deferred.append((i, functools.partial(self._optimize, full=False)))
-        if not self._deferred:
-            self._complete = i + 1
+            self._deferred.append((i, "pgo", functools.partial(self._optimize, full=False)))
+        self._advance_complete()
         return i
 
     def _close_loops(self, i: int, grey_view: np.ndarray, encoded: EncodedView) -> None:
@@ -402,6 +424,7 @@ class Slam:
             pgo_runs=self.pgo.runs,
             loops_merged=self.pgo.loops_merged,
             deferred_units=len(self._deferred),
+            passes_shed=self._passes_shed,
             last_pgo_seconds=self.pgo.last_seconds,
             stage_seconds={stage: self.timer.seconds(stage) for stage in STAGES},
         )

@@ -1,19 +1,23 @@
 """`vista-edge --camera … --mavlink …`: the live loop from a camera (or a paced recording) to the links.
 
-Order of work: check the options, fork the keyframe process (it loads the model), open the
-source (a missing camera fails at once) and the links, wait for the model and the flight
-controller's ATTITUDE, then run the frame loop until the input ends, `--duration` passes, or
-SIGINT/SIGTERM arrives. Whatever stopped it, the keyframe process finishes its pipeline (full
-PGO) and writes the pipeline's output folder, the loop adds `live_poses.tum`/`.csv` and
-`live_summary.json`, and the measured capture-to-send latency is printed for VISO_DELAY_MS /
+A thin app that wires stages: check the options, start the keyframe process (spawned; it
+loads the model), open the source (a missing camera fails at once), the sinks and the pose log,
+wait for the model and the flight controller's ATTITUDE, then run the frame loop until the input
+ends, `--duration` passes, or SIGINT/SIGTERM/SIGHUP arrives. Whatever stopped it, the keyframe
+process finishes its pipeline (full PGO; a second signal skips it) and writes the pipeline's
+output folder, and the loop closes `live_poses.tum`/`.csv` (appended as they went) and writes
+`live_summary.json`. Then the measured capture-to-send latency is printed for VISO_DELAY_MS /
 EKF2_EV_DELAY.
+
+Python callers: `run_live(options_namespace, frontend_factory=callable)` runs the same loop with
+any `vista_edge.frontend.Frontend`; the callable is pickled to the keyframe process and called
+there.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import os
+import dataclasses
 import signal
 import sys
 import threading
@@ -22,20 +26,20 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from runtime.live.frames import parse_mounting
-from runtime.live.keyframes import SlamBackend
 from runtime.live.loop import LiveLoop
 from runtime.live.options import LiveOptions, live_options
+from runtime.live.pipeline import SlamJob
+from runtime.live.pose_log import PoseLog
 from runtime.live.scale import MetricScale
+from runtime.live.summary import evaluate_stream, live_summary, write_live_summary
 from runtime.live.worker import KeyframeProcess
 from runtime.outputs.sample import close_all
 from vista_edge.entry import EXIT_INTERRUPTED
-from vista_edge.errors import OutputError
 
 PROGRAM = "vista-edge"
 ATTITUDE_POLL_S = 0.05
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 def open_live_source(options: LiveOptions, args: argparse.Namespace) -> Any:
@@ -48,7 +52,7 @@ def open_live_source(options: LiveOptions, args: argparse.Namespace) -> Any:
         from runtime.sources.v4l2 import CameraRequest, V4L2Source
 
         return V4L2Source(CameraRequest(options.camera, options.width, options.height, options.fps))
-    from runtime.cli_run import open_source
+    from runtime.inputs import open_source
     from runtime.sources.realtime import RealtimeSource
 
     return RealtimeSource(open_source(args), speed=options.realtime_speed)
@@ -85,63 +89,25 @@ def wait_for_attitude(mavlink: Any, wait_s: float, stop: threading.Event) -> Non
         time.sleep(ATTITUDE_POLL_S)
 
 
-def keyframe_threads() -> int:
-    """Inference threads for keyframe work: all cores but one, which stays with the frame loop."""
-    return max(1, (os.cpu_count() or 2) - 1)
-
-
-def open_live_frontend(model: str | None) -> Any:
-    """The ONNX frontend with `keyframe_threads()` threads (the bundled tiny model, with a warning, by default)."""
-    from runtime.cli_run import open_frontend
-
-    return open_frontend(model, threads=keyframe_threads())
-
-
-def backend_factory(args: argparse.Namespace, frontend: Any) -> Callable[[], SlamBackend]:
-    """Builds the pipeline inside the keyframe process (ONNX sessions must not cross a fork)."""
-
-    def make() -> SlamBackend:
-        from vista_edge.config import load_config
-        from vista_edge.slam import Slam
-
-        network = frontend if frontend is not None else open_live_frontend(args.model)
-        return SlamBackend(Slam(network, load_config(args.config or "live"), background_pgo=True))
-
-    return make
-
-
-def pipeline_finisher(args: argparse.Namespace) -> Callable[[SlamBackend, dict], dict]:
-    """Runs in the keyframe process at the end: full PGO, then the pipeline's output folder."""
-
-    def finish(backend: SlamBackend, info: dict) -> dict:
-        from runtime.cli_run import run_summary
-        from vista_edge.outputs import collect_results, write_output_folder
-
-        backend.finish()
-        slam = backend.slam
-        summary = run_summary(slam, info["wall_seconds"], info["interrupted"], False, args)
-        write_output_folder(collect_results(slam, [], {**summary, "live": info["live"]}), info["output"])
-        return {"keyframes": slam.keyframe_count}
-
-    return finish
-
-
 class StopFlag:
-    """SIGINT/SIGTERM set an event instead of raising in the middle of a frame."""
+    """SIGINT/SIGTERM/SIGHUP set an event instead of raising mid-frame; a second one calls `on_second`."""
 
     def __init__(self) -> None:
         self.event = threading.Event()
         self.signal_name: str | None = None
+        self.on_second: Callable[[], None] | None = None
         self._previous: dict[int, Any] = {}
 
     def __enter__(self) -> StopFlag:
         if threading.current_thread() is threading.main_thread():
-            for number in (signal.SIGINT, signal.SIGTERM):
+            for number in STOP_SIGNALS:
                 self._previous[number] = signal.signal(number, self._handle)
         return self
 
     def _handle(self, number: int, _frame: Any) -> None:
-        self.signal_name = signal.Signals(number).name
+        if self.event.is_set() and self.on_second is not None:
+            self.on_second()
+        self.signal_name = self.signal_name or signal.Signals(number).name
         self.event.set()
 
     def __exit__(self, *exc: object) -> None:
@@ -157,78 +123,8 @@ def run_frames(loop: LiveLoop, source: Any, stop: threading.Event, duration_s: f
             return
 
 
-def _percentile_ms(values: list[float], q: float) -> float:
-    return float(np.percentile(np.asarray(values) * 1e3, q)) if values else float("nan")
-
-
 def link_label(sink: Any) -> str:
     return "mavlink" if hasattr(sink, "state") else "udp_json"
-
-
-def link_summary(sinks: list[Any]) -> dict:
-    """Per link (after it closed): poses that left, and their capture-to-send latency."""
-    links = {}
-    for sink in sinks:
-        latency = sink.latency.summary()
-        links[link_label(sink)] = {
-            "poses_sent": latency.count,
-            "latency_ms_median": latency.median_ms,
-            "latency_ms_p99": latency.p99_ms,
-            "latency_ms_max": latency.max_ms,
-        }
-        if hasattr(sink, "link"):  # serial / UDP MAVLink: how often the port went away and came back
-            links[link_label(sink)]["outages"] = sink.link.outages
-    return links
-
-
-def live_summary(loop: LiveLoop, source: Any, wall_s: float, stopped_by: str | None) -> dict:
-    return {
-        "frames": loop.stats.frames,
-        "poses": loop.stats.poses,
-        "lost": loop.stats.lost,
-        "tracked_before_metric_scale": loop.stats.unscaled_frames,
-        "pose_rate_hz": loop.stats.poses / wall_s if wall_s > 0 else 0.0,
-        "frames_dropped_by_source": getattr(source, "dropped", 0),
-        "frames_skipped_by_keyframe_worker": loop.worker.skipped,
-        "keyframe_switches": loop.stats.keyframe_switches,
-        "pose_graph_corrections": loop.stats.corrections,
-        "reset_counter": loop.stream.reset_counter,
-        "resets": loop.stream.resets,
-        "resets_by_reason": dict(loop.stream.reset_reasons),
-        "blended_corrections": loop.stream.blends,
-        "metric_scale": loop.metric.value,
-        "levelled_from": loop.levelled_from,
-        "frame_step_ms_median": _percentile_ms(loop.stats.step_seconds, 50),
-        "frame_step_ms_p99": _percentile_ms(loop.stats.step_seconds, 99),
-        "wall_seconds": wall_s,
-        "stopped_by": stopped_by or "end of input",
-    }
-
-
-def write_live_files(loop: LiveLoop, summary: dict, folder: Path) -> None:
-    """Every streamed pose (local FRD body pose, metres, monotonic capture seconds) and the run summary.
-
-    `live_poses.tum` is the TUM format evo reads; `live_poses.csv` adds the frame number,
-    quality (-1 = lost) and reset_counter.
-    """
-    tum = ["# capture_s x y z qx qy qz qw  (body in the levelled local FRD frame, metres)"]
-    csv = ["seq,capture_s,x,y,z,qw,qx,qy,qz,quality,reset_counter"]
-    for record in loop.records:
-        w, x, y, z = record.quat_wxyz
-        px, py, pz = record.position
-        stamp = f"{record.capture_ns * 1e-9:.9f}"
-        tum.append(f"{stamp} {px:.6f} {py:.6f} {pz:.6f} {x:.8f} {y:.8f} {z:.8f} {w:.8f}")
-        csv.append(
-            f"{record.seq},{stamp},{px:.6f},{py:.6f},{pz:.6f},{w:.8f},{x:.8f},{y:.8f},{z:.8f},"
-            f"{record.quality},{record.reset_counter}"
-        )
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        (folder / "live_poses.tum").write_text("\n".join(tum) + "\n", encoding="utf-8")
-        (folder / "live_poses.csv").write_text("\n".join(csv) + "\n", encoding="utf-8")
-        (folder / "live_summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-    except OSError as err:
-        raise OutputError(f"cannot write live results to {folder} ({err.strerror}): choose a writable -o DIR") from None
 
 
 def print_latency(sinks: list[Any]) -> None:
@@ -245,51 +141,71 @@ def print_latency(sinks: list[Any]) -> None:
             )
 
 
-def run_live(args: argparse.Namespace, frontend: Any = None) -> int:
-    """Run the live loop; returns 0, or 130 after SIGINT (SIGTERM is a normal stop); outputs are always written."""
+def make_job(args: argparse.Namespace, frontend_factory: Any) -> SlamJob:
+    factory = frontend_factory if frontend_factory is not None else getattr(args, "frontend_factory", None)
+    return SlamJob(
+        output=Path(args.output),
+        model=args.model,
+        config=args.config,
+        frontend_factory=factory,
+        shared=tuple(sys.path[:3]),
+    )
+
+
+def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str | None = None) -> int:
+    """Run the live loop; 0, or 130 after SIGINT (SIGTERM / SIGHUP are normal stops); outputs are always written."""
     options = live_options(args)
     mounting = parse_mounting(options.mount, options.lever_arm)
     output = Path(args.output)
-    # Fork first: the child must inherit no thread, camera handle or socket of ours. It loads
-    # the model meanwhile; a missing camera below still fails at once (and ends the child).
-    worker = KeyframeProcess(backend_factory(args, frontend), pipeline_finisher(args))
-    source = None
-    sinks: list[Any] = []
-    finished = None
-    try:
-        source = open_live_source(options, args)
-        sinks, mavlink = open_sinks(options)
-        # Without a scale source, SLAM units (allowed for non-FC consumers or with --allow-unscaled).
-        fixed = options.scale if options.scale is not None else (None if options.has_scale_source else 1.0)
-        loop = LiveLoop(
-            worker,
-            sinks,
-            mounting,
-            MetricScale(fixed=fixed),
-            fc_state=(lambda: mavlink.state) if mavlink is not None else None,
-            rangefinder_scale=options.rangefinder_scale,
-        )
-        with StopFlag() as stop:
+    with StopFlag() as stop:
+        # Start the keyframe process first: it loads the model meanwhile; a missing camera below
+        # still fails at once (and ends it).
+        worker = KeyframeProcess(make_job(args, frontend_factory))
+        stop.on_second = worker.shorten
+        source = pose_log = None
+        sinks: list[Any] = []
+        finished = None
+        try:
+            source = open_live_source(options, args)
+            sinks, mavlink = open_sinks(options)
+            pose_log = PoseLog(output)
+            # Without a scale source, SLAM units (allowed for non-FC consumers or with --allow-unscaled).
+            fixed = options.scale if options.scale is not None else (None if options.has_scale_source else 1.0)
+            loop = LiveLoop(
+                worker,
+                sinks,
+                mounting,
+                MetricScale(fixed=fixed),
+                fc_state=(lambda: mavlink.state) if mavlink is not None else None,
+                rangefinder_scale=options.rangefinder_scale,
+                pose_log=pose_log,
+            )
             worker.wait_ready(stop.event)  # the model loads before the camera starts: no stale first frames
             if mavlink is not None:
                 wait_for_attitude(mavlink, options.level_wait_s, stop.event)
             start = time.perf_counter()
             run_frames(loop, source, stop.event, options.duration_s)
-        wall = time.perf_counter() - start
-        summary = live_summary(loop, source, wall, stop.signal_name)
-        info = {"wall_seconds": wall, "interrupted": stop.signal_name is not None, "live": summary, "output": output}
-        finished = worker.stop(info)
-    finally:
-        if source is not None:
+            wall = time.perf_counter() - start
             source.close()
-        if finished is None:
-            worker.abort()  # an error or interrupt already propagates: no full PGO, no pipeline files
-        close_all(sinks)
-    summary["links"] = link_summary(sinks)
-    write_live_files(loop, summary, output)
+            summary = live_summary(loop, source, wall, stop.signal_name, worker)
+            info = {"wall_seconds": wall, "interrupted": stop.signal_name is not None, "live": summary}
+            finished = worker.stop(info)
+        finally:
+            if source is not None:
+                source.close()
+            if finished is None:
+                worker.abort()  # an error already propagates: no full PGO, no pipeline files
+            close_all(sinks)
+            if pose_log is not None:
+                pose_log.close()
+        summary["keyframe_process"] = finished
+        summary["links"] = {link_label(sink): dataclasses.asdict(sink.latency.summary()) for sink in sinks}
+        summary["pose_log_error"] = pose_log.error
+        summary["accuracy"] = evaluate_stream(args, output)
+        write_live_summary(summary, output)
     print(
-        f"{PROGRAM}: {summary['poses']} poses ({summary['lost']} lost) from {summary['frames']} frames, "
-        f"{summary['pose_rate_hz']:.1f} Hz, {finished['keyframes']} keyframes, reset_counter "
+        f"{PROGRAM}: {summary['tracked']} of {summary['frames']} frames tracked ({summary['lost']} lost), "
+        f"{summary['tracked_pose_rate_hz']:.1f} Hz tracked, {finished['keyframes']} keyframes, reset_counter "
         f"{summary['reset_counter']} -> {output}/",
         file=sys.stderr,
     )

@@ -1,93 +1,95 @@
 """What keyframe work hands the frame loop, and the SLAM pipeline behind that interface.
 
-The pipeline steps on the frames the worker (`runtime.live.worker`) takes and publishes
-immutable `KeyframeUpdate`s: the newest keyframe with a pointmap (a tracking target), the
-corrected poses of all keyframes, and a stereo scale measurement when the frame had depth.
+The keyframe process publishes immutable, versioned `MapSnapshot`s, one direction only: a new
+keyframe anchor (what tracking needs of it), the current Sim(3) poses of the newest keyframes,
+how many loop edges a merged pose-graph result covers, and a stereo scale measurement when the
+frame had depth. The frame loop never patches keyframe-side objects, and the keyframe side
+never reads frame-loop state beyond the frames it is handed.
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
 from runtime.live.scale import ScaleParams, depth_to_view, stereo_ratio
-from runtime.live.tracking import KeyframeTarget
+from runtime.live.tracking import KeyframeAnchor
 from runtime.sources.base import Frame
+
+POSE_WINDOW = 8  # keyframes whose poses every snapshot carries (the tracker keeps fewer)
 
 
 @dataclass(frozen=True)
-class KeyframeUpdate:
-    """`target` is a new keyframe to track against (None: none new); `world_T_cam` maps keyframe
-    ids to their current SE(3) poses; `optimized` says a PGO changed them, `loop_closure` that a loop
-    edge was accepted since the previous PGO (its correction may be a genuine jump); `metric_ratio`
-    is the stereo-depth scale measured on the new keyframe (metres per world unit), if the frame had depth."""
+class MapSnapshot:
+    """One published state of the keyframe side.
 
-    target: KeyframeTarget | None
-    world_T_cam: Mapping[int, np.ndarray]
-    optimized: bool
+    `generation` increases by one per snapshot; `anchor` is a new keyframe to track against
+    (None: none new); `world_T_keyframes` maps the newest keyframes' ids to Sim(3) poses;
+    `loops_merged` counts loop edges covered by merged pose-graph results (a rise means a loop
+    closure reached the poses); `keyframes` is the graph's keyframe count; `metric_ratio` the
+    stereo-depth scale of the new keyframe (metres per world unit), if its frame had depth.
+    """
+
+    generation: int
+    anchor: KeyframeAnchor | None
+    world_T_keyframes: Mapping[int, np.ndarray]
+    loops_merged: int
+    keyframes: int
     metric_ratio: float | None = None
-    loop_closure: bool = False
-
-
-class KeyframeBackend(Protocol):
-    def process(self, frame: Frame) -> KeyframeUpdate | None:
-        """Step the pipeline on one frame; an update when keyframes were added or moved."""
-        ...
-
-    def finish(self) -> None: ...
 
 
 class SlamBackend:
-    """`vista_edge.slam.Slam` behind the `KeyframeBackend` protocol."""
+    """`vista_edge.slam.Slam(live=True)` behind the keyframe process's three calls."""
 
     def __init__(self, slam) -> None:
         self.slam = slam
-        self._capture_ns: dict[int, int] = {}
-        self._target_id: int | None = None
-        self._loops_seen = 0
-        self._loop_pending = False  # a loop edge accepted, its PGO not yet applied
+        self._generation = 0
 
-    def _loop_closed(self, optimized: bool) -> bool:
-        """True for the first PGO result after a loop edge was accepted."""
-        loops = self.slam.stats().loops_accepted
-        self._loop_pending = self._loop_pending or loops > self._loops_seen
-        self._loops_seen = loops
-        closed = optimized and self._loop_pending
-        self._loop_pending = self._loop_pending and not optimized
-        return closed
+    @property
+    def backlog(self) -> int:
+        """Units of keyframe work (passes, loop search, PGO) queued behind the anchors."""
+        return self.slam.deferred_units
 
-    def process(self, frame: Frame) -> KeyframeUpdate | None:
-        step = self.slam.step(frame.rgb, frame.timestamp_s)
-        loop_closure = self._loop_closed(step.optimized)
-        if not step.is_keyframe and not step.optimized:
+    def take_frame(self, frame: Frame, chosen_ns: int | None = None) -> MapSnapshot | None:
+        """Offer a frame to the keyframe rule; a snapshot with its anchor when it became a keyframe."""
+        chosen_ns = time.monotonic_ns() if chosen_ns is None else chosen_ns
+        stamp_ns = frame.source_ns if frame.source_ns is not None else frame.timestamp_ns
+        step = self.slam.step(frame.rgb, stamp_ns * 1e-9)  # a replayed recording keeps its own clock
+        anchor, ratio = None, None
+        if step.is_keyframe and step.view_id is not None:
+            keyframe = self.slam.keyframe(step.view_id)
+            if keyframe.depth is not None and keyframe.K is not None:
+                anchor = KeyframeAnchor(
+                    keyframe_id=step.view_id,
+                    grey=keyframe.grey,
+                    depth=keyframe.depth.astype(np.float32),
+                    conf=keyframe.conf.astype(np.float32),
+                    K=np.asarray(keyframe.K, dtype=np.float64),
+                    world_T_cam=keyframe.world_T_cam_sim3,
+                    capture_ns=frame.timestamp_ns,
+                    chosen_ns=chosen_ns,
+                )
+                if frame.depth is not None:
+                    depth_world = (keyframe.depth * keyframe.scale).astype(np.float32)
+                    ratio = stereo_ratio(depth_to_view(frame.depth), depth_world, keyframe.conf, ScaleParams())
+        if anchor is None and not step.optimized:
             return None
-        if step.is_keyframe:
-            self._capture_ns[step.view_id] = frame.timestamp_ns
-        count = self.slam.keyframe_count
-        keyframes = [self.slam.keyframe(v) for v in range(count)]
-        poses = {kf.view_id: kf.world_T_cam for kf in keyframes}
-        target, ratio = None, None
-        newest = next((kf for kf in reversed(keyframes) if kf.depth is not None and kf.K is not None), None)
-        if newest is not None and newest.view_id != self._target_id:
-            self._target_id = newest.view_id
-            depth_world = (newest.depth * newest.scale).astype(np.float32)
-            target = KeyframeTarget(
-                keyframe_id=newest.view_id,
-                grey=newest.grey,
-                depth=depth_world,
-                conf=newest.conf,
-                K=np.asarray(newest.K, dtype=np.float64),
-                world_T_cam=newest.world_T_cam,
-                capture_ns=self._capture_ns.get(newest.view_id, frame.timestamp_ns),
-            )
-            if frame.depth is not None and newest.view_id == step.view_id:
-                ratio = stereo_ratio(depth_to_view(frame.depth), depth_world, newest.conf, ScaleParams())
-        return KeyframeUpdate(
-            target=target, world_T_cam=poses, optimized=step.optimized, metric_ratio=ratio, loop_closure=loop_closure
-        )
+        return self._snapshot(anchor, ratio)
+
+    def run_deferred(self) -> MapSnapshot | None:
+        """One queued unit; a snapshot when it (or a finished background PGO) moved poses."""
+        moved = self.slam.run_deferred()
+        return self._snapshot(None, None) if moved else None
+
+    def _snapshot(self, anchor: KeyframeAnchor | None, ratio: float | None) -> MapSnapshot:
+        self._generation += 1
+        count = self.slam.graph.view_count
+        poses = {v: self.slam.graph.best_pose(v).copy() for v in range(max(0, count - POSE_WINDOW), count)}
+        stats = self.slam.stats()
+        return MapSnapshot(self._generation, anchor, poses, stats.loops_merged, count, ratio)
 
     def finish(self) -> None:
         self.slam.finish()

@@ -1,9 +1,11 @@
 """The per-frame work of live operation: track, convert, smooth, stream.
 
-`LiveLoop.step(frame)` is all the frame loop does: preprocess the frame to the 224 grey
-view, offer it to the keyframe worker (never waiting), fold in finished keyframe updates,
-track against the newest keyframe, map the camera pose to the body in the local FRD frame
-at the current metric scale, and hand the smoothed sample to every sink.
+`LiveLoop.step(frame)` is all the frame loop does: preprocess the frame to the 224 grey view,
+fold in the keyframe side's newest `MapSnapshot`s (new anchors, corrected Sim(3) poses), track
+against the local map, hand over to a newer anchor once it can be found in this frame, offer
+the frame to the keyframe process (never waiting; `urgent` when tracking needs a keyframe),
+map the camera pose to the body in the local FRD frame at the current metric scale, and hand
+the smoothed sample to every sink and to the pose log.
 """
 
 from __future__ import annotations
@@ -16,55 +18,72 @@ from typing import Protocol
 
 import numpy as np
 
-from runtime.live.frames import LocalFrame, Mounting, invert_rigid, level_rotation, roll_pitch_from_accel
-from runtime.live.keyframes import KeyframeUpdate
+from runtime.live.frames import LocalFrame, Mounting, level_rotation, roll_pitch_from_accel
+from runtime.live.keyframes import MapSnapshot
 from runtime.live.pose_stream import Event, PoseStream
 from runtime.live.scale import MetricScale, range_ratio
-from runtime.live.tracking import FrameTracker, TrackResult
+from runtime.live.tracking import FrameTracker, KeyframeAnchor, TrackResult, transform_pose
 from runtime.outputs.mavlink import FlightControllerState
 from runtime.outputs.sample import PoseSample, PoseSink
 from runtime.sources.base import Frame
 from vista_edge.preprocess import crop_resize, grey
 
 RANGE_MAX_AGE_NS = 500_000_000
-RELOCALISE_EVERY = 3  # frames between ORB relocalisation attempts against a waiting keyframe
+RELOCALISE_EVERY = 3  # frames between ORB relocalisation attempts while lost
+URGENT_OVERLAP = 0.8  # the newest keyframe's share of the view below this: ask for the next keyframe now
 
 
 class KeyframeSource(Protocol):
-    """The keyframe worker as the loop sees it (`runtime.live.worker.KeyframeProcess`)."""
+    """The keyframe process as the loop sees it (`runtime.live.worker.KeyframeProcess`)."""
 
-    skipped: int
+    def offer(self, frame: Frame, *, urgent: bool = False) -> None: ...
 
-    def offer(self, frame: Frame) -> None: ...
+    def poll(self) -> list[MapSnapshot]: ...
 
-    def poll(self) -> list[KeyframeUpdate]: ...
+
+class PoseLog(Protocol):
+    """Where every published sample is written as it goes (`runtime.live.pose_log.PoseLog`)."""
+
+    def write(self, sample: PoseSample, source_ns: int) -> None: ...
+
+
+@dataclass
+class Percentiles:
+    """Bounded sample of a quantity (the newest `keep` values) for median / p99 in the summary."""
+
+    keep: int = 20_000
+    values: list[float] = field(default_factory=list)
+
+    def add(self, value: float) -> None:
+        self.values.append(value)
+        if len(self.values) > 2 * self.keep:
+            del self.values[: -self.keep]
+
+    def ms(self, q: float) -> float | None:
+        return float(np.percentile(np.asarray(self.values[-self.keep :]) * 1e3, q)) if self.values else None
 
 
 @dataclass
 class LoopStats:
     frames: int = 0
-    poses: int = 0
+    tracked: int = 0
     lost: int = 0
-    keyframe_switches: int = 0
-    corrections: int = 0
     unscaled_frames: int = 0
-    step_seconds: list[float] = field(default_factory=list)
-
-
-@dataclass(frozen=True)
-class PoseRecord:
-    """One streamed pose, for the run's `live_poses.tum` and summary."""
-
-    capture_ns: int
-    seq: int
-    position: np.ndarray
-    quat_wxyz: np.ndarray
-    quality: int
-    reset_counter: int
+    keyframe_switches: int = 0
+    anchors_received: int = 0
+    anchors_skipped: int = 0
+    corrections: int = 0
+    loop_closures: int = 0
+    urgent_frames: int = 0
+    snapshot_generation: int = 0
+    keyframes: int = 0
+    step: Percentiles = field(default_factory=Percentiles)
+    tracked_latency: Percentiles = field(default_factory=Percentiles)
+    anchor_latency: Percentiles = field(default_factory=Percentiles)
 
 
 class LiveLoop:
-    """See the module docstring. `fc_state` reads the MAVLink receiver (None without a link)."""
+    """See the module docstring. `fc_state` reads the flight controller's state (None without a link)."""
 
     def __init__(
         self,
@@ -75,6 +94,8 @@ class LiveLoop:
         *,
         fc_state: Callable[[], FlightControllerState] | None = None,
         rangefinder_scale: bool = False,
+        pose_log: PoseLog | None = None,
+        tracker: FrameTracker | None = None,
     ) -> None:
         self.worker = worker
         self.sinks = list(sinks)
@@ -82,98 +103,104 @@ class LiveLoop:
         self.metric = metric
         self.fc_state = fc_state
         self.rangefinder_scale = rangefinder_scale
-        self.tracker = FrameTracker()
+        self.pose_log = pose_log
+        self.tracker = tracker or FrameTracker()
         self.stream = PoseStream()
         self.local_frame: LocalFrame | None = None
         self.stats = LoopStats()
-        self.records: list[PoseRecord] = []
         self.levelled_from = "none"
-        self._candidate: FrameTracker | None = None  # a new keyframe's tracker until it reaches the present
-        self._relocalise_tries = 0
+        self._waiting: list[KeyframeAnchor] = []  # anchors not yet handed over, newest last
+        self._loops_merged = 0
+        self._since_loss = 0
 
     def step(self, frame: Frame) -> PoseSample:
         start = time.perf_counter()
         self.stats.frames += 1
         grey_view = grey(crop_resize(frame.rgb))
-        self.worker.offer(frame)
         events: set[Event] = set()
-        moved = np.eye(4)  # how this frame's updates moved the current keyframe (world, left-multiplied)
-        for update in self.worker.poll():
-            event, correction = self._apply(update)
-            if event is not None:
-                events.add(event)
-                moved = correction @ moved
-        track = self.tracker.track(grey_view, frame.timestamp_ns)
-        # this frame as the previous anchor (the keyframe before its correction) places it
-        reference = None if track.lost else invert_rigid(moved) @ track.world_T_cam
-        switched = self._switch_keyframe(grey_view, frame.timestamp_ns, track)
+        correction = np.eye(4)  # how this frame's snapshots moved the leading keyframe (world, Sim(3))
+        for snapshot in self.worker.poll():
+            moved = self._apply(snapshot)
+            if moved is not None:
+                correction = moved @ correction
+                events.add(Event.LOOP_CLOSURE if snapshot.loops_merged > self._loops_merged else Event.POSE_GRAPH)
+            self.stats.loop_closures += int(snapshot.loops_merged > self._loops_merged)
+            self._loops_merged = max(self._loops_merged, snapshot.loops_merged)
+        track = self._track(grey_view, frame.timestamp_ns)
+        reference = None
+        if not track.lost and events:  # the pose this frame would have had before the corrections
+            reference = transform_pose(np.linalg.inv(correction), track.world_T_cam)
+        switched = self._hand_over(grey_view, track)
         if switched is not None:
+            reference = track.world_T_cam if reference is None else reference
             track = switched
             events.add(Event.KEYFRAME_SWITCH)
+        # a pass needs overlap: ask early, the next keyframe arrives an anchor's latency later
+        urgent = track.lost or self.tracker.overlap() < URGENT_OVERLAP
+        self.stats.urgent_frames += int(urgent)
+        self.worker.offer(frame, urgent=urgent)
         sample = self._publish(frame, track, frozenset(events), reference)
-        self.stats.step_seconds.append(time.perf_counter() - start)
+        self.stats.step.add(time.perf_counter() - start)
         return sample
 
-    def _switch_keyframe(self, grey_view: np.ndarray, capture_ns: int, current: TrackResult) -> TrackResult | None:
-        """Bring the waiting keyframe to the present; on success switch to it and return its track.
+    def _apply(self, snapshot: MapSnapshot) -> np.ndarray | None:
+        """Fold one snapshot in; the Sim(3) correction of the leading keyframe when it moved."""
+        self.stats.snapshot_generation = snapshot.generation
+        self.stats.keyframes = snapshot.keyframes
+        if snapshot.metric_ratio is not None:
+            self.metric.add_ratio(snapshot.metric_ratio)
+        correction = self.tracker.update_poses(snapshot.world_T_keyframes)
+        if snapshot.anchor is not None:
+            self.stats.anchors_received += 1
+            self.tracker.add_anchor(snapshot.anchor)
+            self._waiting.append(snapshot.anchor)
+            self._rangefinder_ratio(snapshot.anchor)
+        if correction is not None:
+            self.stats.corrections += 1
+        return correction
 
-        While the current tracker holds, its pose of this frame seeds the new keyframe's LK:
-        one hop, however late the keyframe is. Otherwise (lost, or LK failed) ORB matches
-        relocalise against it. A keyframe that does neither waits for the next frame, then
-        for the next keyframe.
-        """
-        candidate = self._candidate
-        if candidate is None:
+    def _track(self, grey_view: np.ndarray, capture_ns: int) -> TrackResult:
+        """Track; while lost, start from the first anchor or relocalise every few frames."""
+        tracker = self.tracker
+        if tracker.newest is None and self._waiting:
+            first = self._waiting.pop()
+            tracker.start(first.keyframe_id, grey_view)
+            self.stats.anchor_latency.add((time.monotonic_ns() - first.chosen_ns) * 1e-9)
+        track = tracker.track(grey_view, capture_ns)
+        if track.lost and tracker.anchors:
+            self._since_loss += 1
+            if self._since_loss % RELOCALISE_EVERY == 1:
+                track = tracker.relocalise(grey_view, capture_ns)
+                if not track.lost:
+                    self._waiting = [a for a in self._waiting if a.keyframe_id > tracker.newest]
+        if not track.lost:
+            self._since_loss = 0
+        return track
+
+    def _hand_over(self, grey_view: np.ndarray, track: TrackResult) -> TrackResult | None:
+        """Lead with the newest waiting anchor that this frame can see; its re-solved track."""
+        if track.lost or not self._waiting:
             return None
-        probe = None
-        if not current.lost:
-            candidate.set_keyframe(candidate.target)  # from its corners again (a failed try moved them)
-            probe = candidate.track(grey_view, capture_ns, world_T_cam_guess=current.world_T_cam)
-        if probe is None or probe.lost:
-            self._relocalise_tries += 1
-            if self._relocalise_tries % RELOCALISE_EVERY != 1:
-                return None  # ORB matching is the costly path: not on every frame
-            candidate.set_keyframe(candidate.target)
-            probe = candidate.relocalise(grey_view, capture_ns)
-        if probe.lost:
-            return None
-        self._candidate = None
-        self.tracker = candidate
-        self.stats.keyframe_switches += 1
-        return probe
+        for anchor in reversed(self._waiting):
+            switched = self.tracker.hand_over(anchor.keyframe_id, grey_view)
+            if switched is not None:
+                self.stats.keyframe_switches += 1
+                self.stats.anchors_skipped += len(self._waiting) - 1
+                self.stats.anchor_latency.add((time.monotonic_ns() - anchor.chosen_ns) * 1e-9)
+                self._waiting = []
+                return switched
+        self._waiting = [a for a in self._waiting if a.keyframe_id in self.tracker.anchors]
+        return None
 
-    def _apply(self, update: KeyframeUpdate) -> tuple[Event | None, np.ndarray]:
-        """Fold one keyframe update in; the event and world correction when the current keyframe moved."""
-        if update.metric_ratio is not None:
-            self.metric.add_ratio(update.metric_ratio)
-        if update.target is not None:
-            candidate = FrameTracker(self.tracker.params)
-            candidate.set_keyframe(update.target)
-            self._candidate = candidate
-            self._relocalise_tries = 0
-            self._rangefinder_ratio(update.target.depth, update.target.capture_ns)
-        correction = None
-        for tracker in (self.tracker, self._candidate):
-            current = None if tracker is None else tracker.target
-            if current is not None and current.keyframe_id in update.world_T_cam:
-                pose = update.world_T_cam[current.keyframe_id]
-                if not np.allclose(pose, current.world_T_cam):
-                    if tracker is self.tracker:
-                        correction = pose @ invert_rigid(current.world_T_cam)
-                    tracker.update_keyframe_pose(pose)
-        if correction is None:
-            return None, np.eye(4)
-        self.stats.corrections += 1
-        return (Event.LOOP_CLOSURE if update.loop_closure else Event.POSE_GRAPH), correction
-
-    def _rangefinder_ratio(self, depth: np.ndarray, capture_ns: int) -> None:
+    def _rangefinder_ratio(self, anchor: KeyframeAnchor) -> None:
         if not self.rangefinder_scale or self.fc_state is None:
             return
         state = self.fc_state()
         if state.range_down_m is None or state.range_ns is None:
             return
         if abs(time.monotonic_ns() - state.range_ns) < RANGE_MAX_AGE_NS:
-            self.metric.add_ratio(range_ratio(state.range_down_m, depth))
+            scale = float(np.cbrt(np.linalg.det(anchor.world_T_cam[:3, :3])))
+            self.metric.add_ratio(range_ratio(state.range_down_m, anchor.depth * scale))
 
     def _level(self, frame: Frame) -> np.ndarray:
         """local_R_body at start: the FC's ATTITUDE, else the frame's IMU gravity, else as mounted."""
@@ -196,7 +223,7 @@ class LiveLoop:
     ) -> PoseSample:
         """Stream this frame: its pose, or a quality -1 sample while lost or before the scale is known.
 
-        `reference` (world) is this frame's pose under the previous anchor, when there was one.
+        `reference` (world) is this frame's pose before this frame's corrections and hand-over.
         """
         scale = self.metric.value
         local_T_body = local_reference = None
@@ -219,18 +246,13 @@ class LiveLoop:
             events=events,
             reference=local_reference,
         )
-        self.stats.poses += 1
-        self.stats.lost += int(sample.lost)
         for sink in self.sinks:
             sink.submit(sample)
-        self.records.append(
-            PoseRecord(
-                sample.capture_ns,
-                sample.seq,
-                sample.position_local,
-                sample.quat_wxyz_local_body,
-                sample.quality,
-                sample.reset_counter,
-            )
-        )
+        if sample.lost:
+            self.stats.lost += 1
+        else:
+            self.stats.tracked += 1
+            self.stats.tracked_latency.add((time.monotonic_ns() - frame.timestamp_ns) * 1e-9)
+        if self.pose_log is not None:
+            self.pose_log.write(sample, frame.source_ns if frame.source_ns is not None else frame.timestamp_ns)
         return sample

@@ -49,6 +49,11 @@ def add_live_arguments(parser: argparse.ArgumentParser) -> None:
         "--level-wait", metavar="S", type=float, default=3.0, help="wait this long for the FC's ATTITUDE (default 3)"
     )
     live.add_argument("--duration", metavar="S", type=float, help="stop after S seconds")
+    live.add_argument(
+        "--frontend-factory",
+        metavar="MODULE:CALLABLE",
+        help="your own Frontend (vista_edge.frontend): CALLABLE() is called in the keyframe process instead of --model",
+    )
 
 
 def wants_live(args: argparse.Namespace) -> bool:

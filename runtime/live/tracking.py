@@ -1,15 +1,28 @@
-"""A pose for every frame: LK tracks of the latest keyframe's corners, PnP + RANSAC on its depth.
+"""A pose for every frame: PnP against a local map of keyframe points, extended frame to frame.
 
-ViSTA-SLAM only estimates keyframes; a flight controller needs a pose every frame. The
-keyframe's confident corners are lifted to 3D with its depth and the pass's estimated
-intrinsics, tracked frame to frame with pyramidal LK (forward-backward checked) on the
-224 x 224 grey view, and the current camera is solved with PnP + RANSAC against them.
-Too few inliers is reported as a loss, never papered over.
+ViSTA-SLAM only estimates keyframes, and on a robot's CPU a keyframe's pointmap arrives
+half a second or more after its frame was captured. The tracker bridges that gap:
+
+- **Local map.** Each keyframe anchor (its grey view, raw depth, K and Sim(3) pose) gives map
+  points: confident corners lifted with its depth. A point is stored in its host keyframe's
+  camera frame, in the pass's units, so a pose-graph correction of the host — scale included —
+  moves it with no patching: world = world_T_host (Sim(3)) · X_host.
+- **Frame to frame.** Every point's pixel is tracked with forward-backward checked pyramidal LK
+  from the previous frame (started at its predicted projection), and the camera is solved with
+  PnP + RANSAC against the points' world positions.
+- **Map extension.** New corners are tracked as candidates from the frame they were detected in;
+  once their rays have enough parallax they are triangulated from the two tracked poses and join
+  the map, hosted by the newest anchor. So tracking goes on where no keyframe has looked yet.
+- **A new anchor** is brought to the present in one LK hop from its own image, started at the
+  projection through the current pose; its points then lead the map.
+- **Lost** (too few inliers) is reported, never papered over; `relocalise` tries ORB matches
+  against the newest anchors.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -19,16 +32,18 @@ from runtime.live.relocalise import OrbMatcher
 from vista_edge.frontend import IMAGE_SIZE
 from vista_edge.geometry import so3
 
-MAX_EXTRAPOLATION = 20.0  # frames' worth of constant-velocity prediction after a stall
+MAX_EXTRAPOLATION = 10.0  # frames' worth of constant-velocity prediction after a stall
 MIN_IN_FRONT = 0.9  # fraction of PnP inliers that must lie in front of the camera
 
 
 @dataclass(frozen=True)
-class KeyframeTarget:
+class KeyframeAnchor:
     """What tracking needs of one keyframe.
 
-    `grey` (224, 224) uint8 network view; `depth` (224, 224) z-depth in SLAM world units;
-    `conf` (224, 224) >= 1; `K` (3, 3) of the 224 view; `world_T_cam` SE(3) in world units.
+    `grey` (224, 224) uint8 network view; `depth` (224, 224) z-depth in its pass's units;
+    `conf` (224, 224) >= 1; `K` (3, 3) of the 224 view; `world_T_cam` its Sim(3) pose
+    ([[s R, t], [0, 1]], pass units -> world); `capture_ns` when its frame was captured and
+    `chosen_ns` when the keyframe process took it (host monotonic clock).
     """
 
     keyframe_id: int
@@ -38,31 +53,40 @@ class KeyframeTarget:
     K: np.ndarray
     world_T_cam: np.ndarray
     capture_ns: int
+    chosen_ns: int = 0
 
     def __post_init__(self) -> None:
         size = (IMAGE_SIZE, IMAGE_SIZE)
         if self.grey.shape != size or self.grey.dtype != np.uint8:
-            raise ValueError(f"KeyframeTarget.grey must be {size} uint8, got {self.grey.shape} {self.grey.dtype}")
+            raise ValueError(f"KeyframeAnchor.grey must be {size} uint8, got {self.grey.shape} {self.grey.dtype}")
         if self.depth.shape != size or self.conf.shape != size:
-            raise ValueError(f"KeyframeTarget depth and conf must be {size}")
+            raise ValueError(f"KeyframeAnchor depth and conf must be {size}")
         if self.K.shape != (3, 3) or self.world_T_cam.shape != (4, 4):
-            raise ValueError("KeyframeTarget needs a (3, 3) K and a (4, 4) world_T_cam")
+            raise ValueError("KeyframeAnchor needs a (3, 3) K and a (4, 4) world_T_cam")
 
 
 @dataclass(frozen=True)
 class TrackerParams:
-    max_corners: int = 500
-    min_corner_distance: int = 6
+    max_corners: int = 300
+    min_corner_distance: int = 7
     quality_level: float = 0.005
-    conf_quantile: float = 0.3  # corners on the least confident 30 % of the pointmap are not used
+    conf_quantile: float = 0.3  # corners on the least confident 30 % of a pointmap are not used
     lk_window: int = 21
     lk_levels: int = 3
     forward_backward_px: float = 1.5
-    ransac_reprojection_px: float = 2.0
-    ransac_iterations: int = 100
+    ransac_reprojection_px: float = 3.0
+    drop_reprojection_px: float = 8.0  # tracks that far off the solved pose leave the map
+    ransac_iterations: int = 60
     min_inliers: int = 15
     min_inlier_ratio: float = 0.3
     good_inliers: int = 120  # quality saturates here
+    target_tracks: int = 220  # corners are added while points + candidates are fewer
+    min_parallax_deg: float = 2.0  # a candidate is triangulated once its rays are this far apart
+    max_candidate_frames: int = 45  # candidates that never gain parallax are dropped
+    local_map_keyframes: int = 4  # anchors kept for hand-overs and relocalisation
+    history_frames: int = 120  # tracked poses kept by capture time, to place late anchors
+    max_anchor_disagreement_deg: float = 8.0  # a keyframe pose further off than this is placed by tracking
+    anchor_min_points: int = 20  # an anchor that lifts fewer tracks than this does not lead the map
 
 
 @dataclass(frozen=True)
@@ -71,6 +95,7 @@ class TrackResult:
 
     `reprojection_px` is the inliers' RMS error, `median_depth` their depth in world units,
     `mean_conf` the keyframe confidence at the inliers — inputs of the pose covariance.
+    `anchored` counts inliers from keyframe pointmaps (the rest were triangulated).
     """
 
     keyframe_id: int
@@ -82,64 +107,124 @@ class TrackResult:
     median_depth: float
     mean_conf: float
     focal_px: float
+    anchored: int = 0
 
     @property
     def lost(self) -> bool:
         return self.world_T_cam is None
 
 
-def _corners_with_depth(target: KeyframeTarget, params: TrackerParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Keyframe corners (N, 2) on confident, valid depth, their 3D points (N, 3) and confidences (N,)."""
-    mask = _valid_mask(target, params).astype(np.uint8) * 255
-    if not mask.any():
-        return np.zeros((0, 2), np.float32), np.zeros((0, 3)), np.zeros(0)
-    corners = cv2.goodFeaturesToTrack(
-        target.grey,
-        maxCorners=params.max_corners,
-        qualityLevel=params.quality_level,
-        minDistance=params.min_corner_distance,
-        mask=mask,
-        blockSize=7,
+def split_sim3(world_T: np.ndarray) -> tuple[np.ndarray, float]:
+    """Sim(3) -> (SE(3), scale)."""
+    scale = float(np.cbrt(np.linalg.det(world_T[:3, :3])))
+    return rigid(world_T[:3, :3] / scale, world_T[:3, 3]), scale
+
+
+def transform_pose(correction: np.ndarray, world_T_cam: np.ndarray) -> np.ndarray:
+    """A rigid camera pose carried by a Sim(3) world correction: its centre mapped, its axes rotated."""
+    rotation, scale = split_sim3(correction)
+    return rigid(
+        rotation[:3, :3] @ world_T_cam[:3, :3], scale * rotation[:3, :3] @ world_T_cam[:3, 3] + correction[:3, 3]
     )
-    if corners is None:
-        return np.zeros((0, 2), np.float32), np.zeros((0, 3)), np.zeros(0)
-    uv = corners.reshape(-1, 2).astype(np.float32)
-    keep = mask[np.round(uv[:, 1]).astype(int), np.round(uv[:, 0]).astype(int)] > 0
-    points, conf = _lift(target, uv[keep])
-    return uv[keep], points, conf
 
 
-def _valid_mask(target: KeyframeTarget, params: TrackerParams) -> np.ndarray:
-    """Pixels with valid depth and confidence above the `conf_quantile` of the valid ones."""
-    valid = np.isfinite(target.depth) & (target.depth > 0) & np.isfinite(target.conf)
+def valid_mask(anchor: KeyframeAnchor, quantile: float) -> np.ndarray:
+    """Pixels with valid depth and confidence above the `quantile` of the valid ones."""
+    valid = np.isfinite(anchor.depth) & (anchor.depth > 0) & np.isfinite(anchor.conf)
     if not valid.any():
         return valid
-    return valid & (target.conf >= np.quantile(target.conf[valid], params.conf_quantile))
+    return valid & (anchor.conf >= np.quantile(anchor.conf[valid], quantile))
 
 
-def _lift(target: KeyframeTarget, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Keyframe pixels (N, 2) -> 3D points (N, 3) in its camera frame and their confidences (N,)."""
-    cols, rows = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
-    z = target.depth[rows, cols].astype(np.float64)
-    fx, fy, cx, cy = target.K[0, 0], target.K[1, 1], target.K[0, 2], target.K[1, 2]
+def lift(anchor: KeyframeAnchor, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Keyframe pixels (N, 2) -> points (N, 3) in its camera frame (pass units) and confidences (N,)."""
+    cols = np.clip(np.round(uv[:, 0]).astype(int), 0, IMAGE_SIZE - 1)
+    rows = np.clip(np.round(uv[:, 1]).astype(int), 0, IMAGE_SIZE - 1)
+    z = anchor.depth[rows, cols].astype(np.float64)
+    fx, fy, cx, cy = anchor.K[0, 0], anchor.K[1, 1], anchor.K[0, 2], anchor.K[1, 2]
     # The depth belongs to integer pixel indices (the pass's convention), so lift those.
     points = np.stack([(cols - cx) / fx * z, (rows - cy) / fy * z, z], axis=1)
-    return points, target.conf[rows, cols].astype(np.float64)
+    return points, anchor.conf[rows, cols].astype(np.float64)
+
+
+@dataclass
+class _Points:
+    """Map points: host keyframe, position in the host's frame, pixel in the previous image, confidence."""
+
+    host: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    xyz: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))
+    conf: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    anchored: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+
+    def __len__(self) -> int:
+        return len(self.host)
+
+    def keep(self, mask: np.ndarray) -> None:
+        self.host, self.xyz, self.uv = self.host[mask], self.xyz[mask], self.uv[mask]
+        self.conf, self.anchored, self.ids = self.conf[mask], self.anchored[mask], self.ids[mask]
+
+    def extend(
+        self, host: int, xyz: np.ndarray, uv: np.ndarray, conf: np.ndarray, anchored: bool, ids: np.ndarray
+    ) -> None:
+        self.ids = np.concatenate([self.ids, ids])
+        self.host = np.concatenate([self.host, np.full(len(xyz), host, np.int64)])
+        self.xyz = np.concatenate([self.xyz, xyz])
+        self.uv = np.concatenate([self.uv, uv.astype(np.float32)])
+        self.conf = np.concatenate([self.conf, conf])
+        self.anchored = np.concatenate([self.anchored, np.full(len(xyz), anchored)])
+
+
+@dataclass
+class _Candidates:
+    """Corners waiting for parallax: pixel now, pixel and camera when first seen, age in frames."""
+
+    uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))
+    first_uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    first_pose: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))
+    age: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+
+    def __len__(self) -> int:
+        return len(self.uv)
+
+    def keep(self, mask: np.ndarray) -> None:
+        self.uv, self.first_uv, self.first_pose, self.age, self.ids = (
+            self.uv[mask],
+            self.first_uv[mask],
+            self.first_pose[mask],
+            self.age[mask],
+            self.ids[mask],
+        )
+
+    def extend(self, uv: np.ndarray, pose: np.ndarray, ids: np.ndarray) -> None:
+        self.ids = np.concatenate([self.ids, ids])
+        self.uv = np.concatenate([self.uv, uv.astype(np.float32)])
+        self.first_uv = np.concatenate([self.first_uv, uv.astype(np.float64)])
+        self.first_pose = np.concatenate([self.first_pose, np.repeat(pose[None], len(uv), axis=0)])
+        self.age = np.concatenate([self.age, np.zeros(len(uv), np.int64)])
 
 
 class FrameTracker:
-    """Tracks every frame against the latest keyframe target; `track` returns a `TrackResult`."""
+    """Tracks every frame against the local map; see the module docstring."""
 
     def __init__(self, params: TrackerParams | None = None) -> None:
         self.params = params or TrackerParams()
-        self.target: KeyframeTarget | None = None
+        self.anchors: dict[int, KeyframeAnchor] = {}  # the local map's keyframes, oldest first
+        self.poses: dict[int, np.ndarray] = {}  # their current Sim(3) poses, as tracking uses them
+        self._placement: dict[int, np.ndarray] = {}  # per anchor: tracking's pose = placement @ SLAM's pose
+        self._history: dict[int, np.ndarray] = {}  # capture_ns -> tracked world_T_cam
+        self.placed_by_tracking = 0
+        self._corners: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._seen: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # capture_ns -> (track ids, pixels) then
+        self._next_id = 0
+        self.newest: int | None = None  # the anchor that hosts new points
+        self._points = _Points()
+        self._candidates = _Candidates()
         self._prev_grey: np.ndarray | None = None
-        self._uv = np.zeros((0, 2), np.float32)
-        self._points = np.zeros((0, 3))
-        self._conf = np.zeros(0)
-        self._cam_T_kf: np.ndarray | None = None
-        self._motion: list[tuple[int, np.ndarray]] = []
-        self._corners: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._motion: list[tuple[int, np.ndarray]] = []  # (capture_ns, world_T_cam) of the last two poses
+        self._K: np.ndarray | None = None
         self._matcher = OrbMatcher()
         p = self.params
         self._lk = {
@@ -148,127 +233,316 @@ class FrameTracker:
             "criteria": (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01),
         }
 
-    def set_keyframe(self, target: KeyframeTarget) -> None:
-        """Switch to a new keyframe: detect its corners; they are tracked from its own image next."""
-        same = self.target is not None and self.target.keyframe_id == target.keyframe_id and self._corners
-        if not same:
-            self._corners = _corners_with_depth(target, self.params)
-        self.target = target
-        self._uv, self._points, self._conf = self._corners  # arrays are replaced, never written in place
-        self._prev_grey = target.grey
-        self._cam_T_kf = None
-        self._motion = []
+    # -- the local map ------------------------------------------------------------------------
 
-    def relocalise(self, grey: np.ndarray, capture_ns: int | None = None) -> TrackResult:
-        """Find the keyframe's points in `grey` by ORB matching (any displacement), then solve PnP.
+    @property
+    def last_pose(self) -> np.ndarray | None:
+        return self._motion[-1][1] if self._motion else None
 
-        On success the matched points become the tracks, so LK carries on from this view.
+    @property
+    def anchored_points(self) -> int:
+        """Points from keyframe pointmaps now tracked (the rest were triangulated)."""
+        return int(self._points.anchored.sum())
+
+    def add_anchor(self, anchor: KeyframeAnchor) -> None:
+        """Take a new keyframe into the local map (it leads once `hand_over` brought it to the present)."""
+        slam_pose = np.asarray(anchor.world_T_cam, dtype=np.float64)
+        placement = self._place(anchor, slam_pose)
+        self.anchors[anchor.keyframe_id] = anchor
+        self._placement[anchor.keyframe_id] = placement
+        self.poses[anchor.keyframe_id] = placement @ slam_pose
+        while len(self.anchors) > self.params.local_map_keyframes:
+            oldest = next(iter(self.anchors))
+            del self.anchors[oldest], self.poses[oldest], self._placement[oldest]
+            self._points.keep(self._points.host != oldest)
+
+    def _place(self, anchor: KeyframeAnchor, slam_pose: np.ndarray) -> np.ndarray:
+        """Sim(3) placing the anchor where tracking saw its frame, if SLAM's pose disagrees badly; else identity.
+
+        A keyframe chained through a weak pass (little overlap, the network's pose garbage) would
+        drag the stream tens of degrees off; tracking's own pose of the same instant is then the
+        better start, and later pose-graph corrections still move it (as changes of SLAM's pose).
         """
-        matches = self._matcher.match(self.target.grey, _valid_mask(self.target, self.params), grey)
-        if len(matches.current_uv) < self.params.min_inliers:
-            return self._lost(len(matches.current_uv))
-        points, conf = _lift(self.target, matches.keyframe_uv)
-        self._uv, self._points, self._conf = matches.current_uv, points, conf
-        self._prev_grey = grey
-        self._cam_T_kf, self._motion = None, []
-        result = self._solve(len(self._uv))
-        if not result.lost and capture_ns is not None:
-            self._motion = [(capture_ns, self._cam_T_kf)]
+        tracked = self._history.get(anchor.capture_ns)
+        if tracked is None:
+            return np.eye(4)
+        rotation, scale = split_sim3(slam_pose)
+        off = so3.log(tracked[:3, :3].T @ rotation[:3, :3])
+        if np.degrees(np.linalg.norm(off)) <= self.params.max_anchor_disagreement_deg:
+            return np.eye(4)
+        self.placed_by_tracking += 1
+        target = tracked.copy()
+        target[:3, :3] *= scale  # keep SLAM's scale for the pointmap
+        return target @ np.linalg.inv(slam_pose)
+
+    def overlap(self, anchor_id: int | None = None) -> float:
+        """Share of a keyframe's (default: the newest) confident corners inside the current view."""
+        anchor_id = self.newest if anchor_id is None else anchor_id
+        pose = self.last_pose
+        if anchor_id is None or pose is None or anchor_id not in self.anchors:
+            return 0.0
+        uv, xyz, _ = self._anchor_corners(self.anchors[anchor_id])
+        if not len(uv):
+            return 0.0
+        projected = self._project(self._world(np.full(len(xyz), anchor_id), xyz), pose, fallback=np.full_like(uv, -1))
+        inside = np.all((projected >= 0) & (projected <= IMAGE_SIZE - 1), axis=1)
+        return float(inside.mean())
+
+    def update_poses(self, world_T_keyframes: Mapping[int, np.ndarray]) -> np.ndarray | None:
+        """Pose-graph results for local-map keyframes; returns the Sim(3) correction of the newest one.
+
+        Points move with their hosts; the motion history moves with the newest keyframe.
+        """
+        correction = None
+        for keyframe_id, pose in world_T_keyframes.items():
+            if keyframe_id not in self.poses:
+                continue
+            pose = self._placement[keyframe_id] @ pose
+            if np.allclose(pose, self.poses[keyframe_id]):
+                continue
+            if keyframe_id == self.newest:
+                correction = pose @ np.linalg.inv(self.poses[keyframe_id])
+            self.poses[keyframe_id] = np.asarray(pose, dtype=np.float64)
+        if correction is not None:
+            self._motion = [(t, transform_pose(correction, pose)) for t, pose in self._motion]
+            self._history = {t: transform_pose(correction, pose) for t, pose in self._history.items()}
+            self._candidates.first_pose = np.array([transform_pose(correction, p) for p in self._candidates.first_pose])
+            self._candidates.first_pose = self._candidates.first_pose.reshape(-1, 4, 4)
+        return correction
+
+    def hand_over(self, anchor_id: int, grey: np.ndarray) -> TrackResult | None:
+        """Lead with an anchor: the tracks alive now that were seen in its frame get its depth.
+
+        The anchor's grey view is the very frame the tracker saw at its capture time, so every
+        track that lived through since is lifted at its pixel of then with the keyframe's depth —
+        no search across the frames in between, however late the keyframe came. Returns this
+        frame's pose re-solved with the lifted points, or None (nothing changed) when too few
+        tracks survived or they do not agree.
+        """
+        anchor = self.anchors.get(anchor_id)
+        seen = self._seen.get(anchor.capture_ns) if anchor is not None else None
+        pose = self.last_pose
+        if seen is None or pose is None:
+            return None
+        ids_then, uv_then = seen
+        valid = valid_mask(anchor, self.params.conf_quantile)
+        lifted_ids, lifted_xyz, lifted_conf = [], [], []
+        then = {int(track): k for k, track in enumerate(ids_then)}
+        for ids in (self._points.ids, self._candidates.ids):
+            found = np.array([int(track) in then for track in ids], bool)
+            uv = uv_then[[then[int(track)] for track in ids[found]]].reshape(-1, 2)
+            rows, cols = _pixels(uv)
+            ok = valid[rows, cols]
+            xyz, conf = lift(anchor, uv[ok])
+            lifted_ids.append(ids[found][ok])
+            lifted_xyz.append(xyz)
+            lifted_conf.append(conf)
+        ids = np.concatenate(lifted_ids)
+        if len(ids) < self.params.anchor_min_points:
+            return None
+        before = (self._points, self._candidates, self.newest, self._K)
+        points = _Points(**{name: getattr(before[0], name).copy() for name in _Points.__dataclass_fields__})
+        candidates = _Candidates(**{name: getattr(before[1], name).copy() for name in _Candidates.__dataclass_fields__})
+        uv_now = np.concatenate([points.uv, candidates.uv])
+        id_now = np.concatenate([points.ids, candidates.ids])
+        position = {int(i): k for k, i in enumerate(id_now)}
+        moved_uv = uv_now[[position[int(i)] for i in ids]]
+        # the anchor leads: the lifted tracks become its points; triangulated ones give way
+        points.keep(points.anchored & ~np.isin(points.ids, ids))
+        candidates.keep(~np.isin(candidates.ids, ids))
+        points.extend(anchor_id, np.concatenate(lifted_xyz), moved_uv, np.concatenate(lifted_conf), True, ids)
+        self._points, self._candidates, self.newest, self._K = points, candidates, anchor_id, anchor.K
+        result = self._solve(self._world(self._points.host, self._points.xyz), pose)
+        if result.lost or result.anchored < self.params.anchor_min_points // 2:
+            self._points, self._candidates, self.newest, self._K = before
+            return None
+        self._motion[-1] = (self._motion[-1][0], result.world_T_cam)
+        self._replenish(grey, result.world_T_cam)
         return result
 
-    def advance(self, grey: np.ndarray) -> int:
-        """Carry the tracks through one more image without solving a pose; returns the tracks left.
+    def _new_ids(self, count: int) -> np.ndarray:
+        ids = np.arange(self._next_id, self._next_id + count, dtype=np.int64)
+        self._next_id += count
+        return ids
 
-        A keyframe arrives late (the worker took its time): its corners are carried through
-        the frames captured since, so that the next `track` bridges one frame gap only.
-        """
-        if len(self._uv) >= self.params.min_inliers:
-            keep, moved = self._flow(grey)
-            self._uv, self._points, self._conf = moved[keep], self._points[keep], self._conf[keep]
-            self._prev_grey = grey
-        return len(self._uv)
-
-    def update_keyframe_pose(self, world_T_cam: np.ndarray) -> None:
-        """A pose-graph correction of the current keyframe: keep the tracks, move the anchor."""
-        if self.target is not None:
-            self.target = _with_pose(self.target, world_T_cam)
-
-    def _lost(self, tracked: int, inliers: int = 0) -> TrackResult:
-        keyframe_id = -1 if self.target is None else self.target.keyframe_id
-        return TrackResult(
-            keyframe_id, None, tracked, inliers, -1, float("nan"), float("nan"), float("nan"), float("nan")
+    def _remember(self, capture_ns: int) -> None:
+        """Which tracks were where in this frame (a keyframe of it may arrive later)."""
+        self._seen[capture_ns] = (
+            np.concatenate([self._points.ids, self._candidates.ids]),
+            np.concatenate([self._points.uv, self._candidates.uv]).astype(np.float64),
         )
+        while len(self._seen) > self.params.history_frames:
+            del self._seen[next(iter(self._seen))]
 
-    def _flow(self, grey: np.ndarray, start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Forward-backward checked LK from the previous image (from `start` positions when given)."""
-        flags = 0 if start is None else cv2.OPTFLOW_USE_INITIAL_FLOW
-        guess = None if start is None else start.reshape(-1, 1, 2).copy()
-        previous = self._uv.reshape(-1, 1, 2)
-        forward, status, _ = cv2.calcOpticalFlowPyrLK(self._prev_grey, grey, previous, guess, flags=flags, **self._lk)
-        backward, status_back, _ = cv2.calcOpticalFlowPyrLK(grey, self._prev_grey, forward, None, **self._lk)
-        error = np.linalg.norm(backward.reshape(-1, 2) - self._uv, axis=1)
-        keep = (status.ravel() == 1) & (status_back.ravel() == 1) & (error < self.params.forward_backward_px)
-        inside = np.all((forward.reshape(-1, 2) >= 0) & (forward.reshape(-1, 2) <= IMAGE_SIZE - 1), axis=1)
-        return keep & inside, forward.reshape(-1, 2)
+    def _anchor_corners(self, anchor: KeyframeAnchor) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The anchor's confident corners, their points (its frame) and confidences; detected once."""
+        cached = self._corners.get(anchor.keyframe_id)
+        if cached is None:
+            cached = self._corners[anchor.keyframe_id] = self._detect_corners(anchor)
+            while len(self._corners) > self.params.local_map_keyframes + 2:
+                del self._corners[next(iter(self._corners))]
+        return cached
 
-    def track(
-        self, grey: np.ndarray, capture_ns: int | None = None, world_T_cam_guess: np.ndarray | None = None
-    ) -> TrackResult:
-        """Pose of the camera that saw `grey` ((224, 224) uint8 view) at `capture_ns`, or a loss.
+    def _detect_corners(self, anchor: KeyframeAnchor) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        mask = valid_mask(anchor, self.params.conf_quantile).astype(np.uint8) * 255
+        if not mask.any():
+            return np.zeros((0, 2), np.float32), np.zeros((0, 3)), np.zeros(0)
+        corners = cv2.goodFeaturesToTrack(
+            anchor.grey,
+            maxCorners=self.params.max_corners,
+            qualityLevel=self.params.quality_level,
+            minDistance=self.params.min_corner_distance,
+            mask=mask,
+            blockSize=7,
+        )
+        if corners is None:
+            return np.zeros((0, 2), np.float32), np.zeros((0, 3)), np.zeros(0)
+        uv = corners.reshape(-1, 2).astype(np.float32)
+        xyz, conf = lift(anchor, uv)
+        return uv, xyz, conf
 
-        `world_T_cam_guess` (another tracker's pose of this frame) seeds LK with the points'
-        projections: a late keyframe then reaches the present in one hop.
-        """
-        if self.target is None or self._prev_grey is None or len(self._uv) < self.params.min_inliers:
-            return self._lost(len(self._uv))
-        if world_T_cam_guess is not None:
-            start = self._project(invert_rigid(world_T_cam_guess) @ self.target.world_T_cam)
-        else:
-            start = self._predicted_uv(capture_ns)
-        keep, moved = self._flow(grey, start)
-        self._uv, self._points, self._conf = moved[keep], self._points[keep], self._conf[keep]
+    def _world(self, host: np.ndarray, xyz: np.ndarray) -> np.ndarray:
+        """Points in their hosts' frames -> world, through each host's current Sim(3) pose."""
+        out = np.empty_like(xyz)
+        for keyframe_id in np.unique(host):
+            pose = self.poses[int(keyframe_id)]
+            rows = host == keyframe_id
+            out[rows] = xyz[rows] @ pose[:3, :3].T + pose[:3, 3]
+        return out
+
+    # -- per frame ----------------------------------------------------------------------------
+
+    def track(self, grey: np.ndarray, capture_ns: int) -> TrackResult:
+        """Pose of the camera that saw `grey` ((224, 224) uint8 view) at `capture_ns`, or a loss."""
+        p = self.params
+        if self._prev_grey is None or len(self._points) < p.min_inliers or self._K is None:
+            self._prev_grey = grey
+            return self._lost(len(self._points))
+        predicted = self._predict(capture_ns)
+        world = self._world(self._points.host, self._points.xyz)
+        start = None if predicted is None else self._project(world, predicted, fallback=self._points.uv)
+        keep, moved = self._flow(self._prev_grey, grey, self._points.uv, start)
+        self._points.uv = moved
+        self._points.keep(keep)
+        world = world[keep]
+        if len(self._candidates):
+            keep_c, moved_c = self._flow(self._prev_grey, grey, self._candidates.uv, None)
+            self._candidates.uv = moved_c
+            self._candidates.age += 1
+            self._candidates.keep(keep_c & (self._candidates.age <= p.max_candidate_frames))
         self._prev_grey = grey
-        tracked = len(self._uv)
-        if tracked < self.params.min_inliers:
-            self._motion.clear()
-            return self._lost(tracked)
-        result = self._solve(tracked)
+        result = self._solve(world, predicted)
         if result.lost:
             self._motion.clear()
-        elif capture_ns is not None:
-            self._motion.append((capture_ns, self._cam_T_kf))
-            del self._motion[:-2]
+            self._candidates.keep(np.zeros(len(self._candidates), bool))
+            return result
+        self._motion.append((capture_ns, result.world_T_cam))
+        del self._motion[:-2]
+        self._history[capture_ns] = result.world_T_cam
+        while len(self._history) > self.params.history_frames:
+            del self._history[next(iter(self._history))]
+        self._triangulate(result.world_T_cam)
+        self._replenish(grey, result.world_T_cam)
+        self._remember(capture_ns)
         return result
 
-    def _predicted_uv(self, capture_ns: int | None) -> np.ndarray | None:
-        """Where the points should be now under constant velocity: the start for LK after dropped frames."""
-        if capture_ns is None or len(self._motion) < 2:
+    def relocalise(self, grey: np.ndarray, capture_ns: int) -> TrackResult:
+        """Find the newest anchors' points in `grey` by ORB matching (any displacement), then solve PnP."""
+        for anchor_id in reversed(list(self.anchors)):
+            anchor = self.anchors[anchor_id]
+            matches = self._matcher.match(anchor.grey, valid_mask(anchor, self.params.conf_quantile), grey)
+            if len(matches.current_uv) < self.params.min_inliers:
+                continue
+            xyz, conf = lift(anchor, matches.keyframe_uv)
+            self._points = _Points()
+            self._points.extend(anchor_id, xyz, matches.current_uv, conf, anchored=True, ids=self._new_ids(len(xyz)))
+            self._candidates = _Candidates()
+            self._K, self._prev_grey, self.newest = anchor.K, grey, anchor_id
+            result = self._solve(self._world(self._points.host, self._points.xyz), None)
+            if not result.lost:
+                self._motion = [(capture_ns, result.world_T_cam)]
+                self._replenish(grey, result.world_T_cam)
+                self._remember(capture_ns)
+                return result
+        self._points = _Points()
+        self._prev_grey = grey
+        return self._lost(0)
+
+    def start(self, anchor_id: int, grey: np.ndarray) -> None:
+        """The first anchor: its own image is the previous frame (before any pose exists)."""
+        anchor = self.anchors[anchor_id]
+        uv, xyz, conf = self._anchor_corners(anchor)
+        self._points = _Points()
+        self._points.extend(anchor_id, xyz, uv, conf, anchored=True, ids=self._new_ids(len(xyz)))
+        self._candidates = _Candidates()
+        self._prev_grey, self._K, self.newest = anchor.grey, anchor.K, anchor_id
+        self._motion = []
+
+    def _predict(self, capture_ns: int) -> np.ndarray | None:
+        """This frame's pose under constant velocity from the last two."""
+        if not self._motion:
             return None
+        if len(self._motion) < 2:
+            return self._motion[-1][1]
         (t0, pose0), (t1, pose1) = self._motion
         if t1 <= t0 or capture_ns <= t1:
-            return None
+            return pose1
         ratio = min((capture_ns - t1) / (t1 - t0), MAX_EXTRAPOLATION)
-        step = pose1 @ invert_rigid(pose0)
-        partial = rigid(so3.exp(so3.log(step[:3, :3]) * ratio), step[:3, 3] * ratio)
-        return self._project(partial @ pose1)
+        step = pose1[:3, :3] @ pose0[:3, :3].T  # world-frame rotation from t0 to t1
+        rotation = so3.exp(so3.log(step) * ratio) @ pose1[:3, :3]
+        return rigid(rotation, pose1[:3, 3] + ratio * (pose1[:3, 3] - pose0[:3, 3]))
 
-    def _project(self, cam_T_kf: np.ndarray) -> np.ndarray:
-        """The tracked points' pixels for a camera at `cam_T_kf`; current positions where behind it."""
-        rvec = cv2.Rodrigues(cam_T_kf[:3, :3])[0]
-        uv, _ = cv2.projectPoints(self._points, rvec, cam_T_kf[:3, 3], self.target.K, None)
-        uv = uv.reshape(-1, 2).astype(np.float32)
-        in_front = (self._points @ cam_T_kf[:3, :3].T + cam_T_kf[:3, 3])[:, 2] > 0
-        return np.where(in_front[:, None] & np.isfinite(uv), uv, self._uv)
+    def _project(self, world: np.ndarray, world_T_cam: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+        """Pixels of world points for a camera at `world_T_cam`; `fallback` where behind it."""
+        cam = (world - world_T_cam[:3, 3]) @ world_T_cam[:3, :3]
+        z = cam[:, 2]
+        K = self._K
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = np.stack([K[0, 0] * cam[:, 0] / z + K[0, 2], K[1, 1] * cam[:, 1] / z + K[1, 2]], axis=1)
+        ok = (z > 0) & np.all(np.isfinite(uv), axis=1) & np.all(np.abs(uv) < 4 * IMAGE_SIZE, axis=1)
+        return np.where(ok[:, None], uv, fallback).astype(np.float32)
 
-    def _solve(self, tracked: int) -> TrackResult:
-        p, target = self.params, self.target
-        guess = self._cam_T_kf is not None
-        rvec = cv2.Rodrigues(self._cam_T_kf[:3, :3])[0] if guess else None
-        tvec = self._cam_T_kf[:3, 3].reshape(3, 1).copy() if guess else None
+    def _flow(
+        self, previous: np.ndarray, grey: np.ndarray, uv: np.ndarray, start: np.ndarray | None, *, hop: bool = False
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Forward-backward checked LK from `previous` (from `start` positions when given).
+
+        `hop`: a jump across many frames, beyond LK's pyramid reach; the backward pass then
+        starts at the original pixels too.
+        """
+        if len(uv) == 0:
+            return np.zeros(0, bool), np.zeros((0, 2), np.float32)
+        flags = 0 if start is None else cv2.OPTFLOW_USE_INITIAL_FLOW
+        guess = None if start is None else start.reshape(-1, 1, 2).astype(np.float32).copy()
+        points = uv.reshape(-1, 1, 2).astype(np.float32)
+        forward, status, _ = cv2.calcOpticalFlowPyrLK(previous, grey, points, guess, flags=flags, **self._lk)
+        if hop:
+            back_guess = points.copy()
+            backward, status_back, _ = cv2.calcOpticalFlowPyrLK(
+                grey, previous, forward, back_guess, flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **self._lk
+            )
+        else:
+            backward, status_back, _ = cv2.calcOpticalFlowPyrLK(grey, previous, forward, None, **self._lk)
+        error = np.linalg.norm(backward.reshape(-1, 2) - uv, axis=1)
+        keep = (status.ravel() == 1) & (status_back.ravel() == 1) & (error < self.params.forward_backward_px)
+        forward = forward.reshape(-1, 2)
+        inside = np.all((forward >= 0) & (forward <= IMAGE_SIZE - 1), axis=1)
+        return keep & inside, forward
+
+    def _solve(self, world: np.ndarray, predicted: np.ndarray | None) -> TrackResult:
+        p, K = self.params, self._K
+        tracked = len(world)
+        if tracked < p.min_inliers:
+            return self._lost(tracked)
+        guess = predicted is not None
+        cam_T_world = invert_rigid(predicted) if guess else None
+        rvec = cv2.Rodrigues(cam_T_world[:3, :3])[0] if guess else None
+        tvec = cam_T_world[:3, 3].reshape(3, 1).copy() if guess else None
+        uv = self._points.uv.astype(np.float64)
         ok, rvec, tvec, inliers = cv2.solvePnPRansac(
-            self._points,
-            self._uv.astype(np.float64),
-            target.K,
+            world,
+            uv,
+            K,
             None,
             rvec=rvec,
             tvec=tvec,
@@ -280,36 +554,99 @@ class FrameTracker:
         )
         count = 0 if inliers is None else len(inliers)
         if not ok or count < p.min_inliers or count < p.min_inlier_ratio * tracked:
-            self._cam_T_kf = None
             return self._lost(tracked, count)
         index = inliers.ravel()
-        rvec, tvec = cv2.solvePnPRefineLM(
-            self._points[index], self._uv[index].astype(np.float64), target.K, None, rvec, tvec
-        )
-        cam_T_kf = rigid(cv2.Rodrigues(rvec)[0], tvec.ravel())
-        depth = (self._points[index] @ cam_T_kf[:3, :3].T + cam_T_kf[:3, 3])[:, 2]
-        if not np.all(np.isfinite(cam_T_kf)) or np.mean(depth > 0) < MIN_IN_FRONT:
-            self._cam_T_kf = None  # a degenerate solution with the points behind the camera
-            return self._lost(tracked, count)
-        self._cam_T_kf = cam_T_kf
-        projected, _ = cv2.projectPoints(self._points[index], rvec, tvec, target.K, None)
-        rms = float(np.sqrt(np.mean(np.sum((projected.reshape(-1, 2) - self._uv[index]) ** 2, axis=1))))
-        ratio = count / tracked
-        quality = int(np.clip(round(100 * ratio * min(1.0, count / p.good_inliers)), 1, 100))
+        rvec, tvec = cv2.solvePnPRefineLM(world[index], uv[index], K, None, rvec, tvec)
+        cam_T_world = rigid(cv2.Rodrigues(rvec)[0], tvec.ravel())
+        depth = (world[index] @ cam_T_world[:3, :3].T + cam_T_world[:3, 3])[:, 2]
+        if not np.all(np.isfinite(cam_T_world)) or np.mean(depth > 0) < MIN_IN_FRONT:
+            return self._lost(tracked, count)  # a degenerate solution with the points behind the camera
+        projected, _ = cv2.projectPoints(world[index], rvec, tvec, K, None)
+        residual = np.linalg.norm(projected.reshape(-1, 2) - uv[index], axis=1)
+        conf = self._points.conf[index]
+        anchored = int(self._points.anchored[index].sum())
+        every, _ = cv2.projectPoints(world, rvec, tvec, K, None)
+        error = np.linalg.norm(every.reshape(-1, 2) - uv, axis=1)
+        self._points.keep(error < p.drop_reprojection_px)  # far outliers leave the map; near ones may come back
+        rms = float(np.sqrt(np.mean(residual**2)))
+        quality = int(np.clip(round(100 * count / tracked * min(1.0, count / p.good_inliers)), 1, 100))
         return TrackResult(
-            keyframe_id=target.keyframe_id,
-            world_T_cam=target.world_T_cam @ invert_rigid(cam_T_kf),
+            keyframe_id=-1 if self.newest is None else self.newest,
+            world_T_cam=invert_rigid(cam_T_world),
             tracked=tracked,
             inliers=count,
             quality=quality,
             reprojection_px=rms,
             median_depth=float(np.median(depth)),
-            mean_conf=float(np.mean(self._conf[index])),
-            focal_px=float(0.5 * (target.K[0, 0] + target.K[1, 1])),
+            mean_conf=float(np.mean(conf)),
+            focal_px=float(0.5 * (K[0, 0] + K[1, 1])),
+            anchored=anchored,
         )
 
+    def _triangulate(self, world_T_cam: np.ndarray) -> None:
+        """Candidates whose rays now meet at `min_parallax_deg` or more join the map (midpoint method)."""
+        c = self._candidates
+        if not len(c) or self.newest is None:
+            return
+        K_inv = np.linalg.inv(self._K)
+        first_rays = np.einsum("nij,nj->ni", c.first_pose[:, :3, :3], _rays(K_inv, c.first_uv))
+        rays = _rays(K_inv, c.uv.astype(np.float64)) @ world_T_cam[:3, :3].T
+        cos = np.sum(first_rays * rays, axis=1) / (np.linalg.norm(first_rays, axis=1) * np.linalg.norm(rays, axis=1))
+        ready = cos < np.cos(np.radians(self.params.min_parallax_deg))
+        if not ready.any():
+            return
+        origin_a, origin_b = c.first_pose[ready, :3, 3], np.broadcast_to(world_T_cam[:3, 3], (int(ready.sum()), 3))
+        points = _midpoints(origin_a, first_rays[ready], origin_b, rays[ready])
+        cam = (points - world_T_cam[:3, 3]) @ world_T_cam[:3, :3]
+        cam_a = np.einsum("nji,nj->ni", c.first_pose[ready, :3, :3], points - origin_a)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = np.stack([cam[:, 0] / cam[:, 2], cam[:, 1] / cam[:, 2], np.ones(len(cam))], axis=1) @ self._K.T
+        error = np.linalg.norm(uv[:, :2] - c.uv[ready], axis=1)
+        good = (cam[:, 2] > 0) & (cam_a[:, 2] > 0) & np.isfinite(error) & (error < self.params.ransac_reprojection_px)
+        host_pose = self.poses[self.newest]
+        host_xyz = (points[good] - host_pose[:3, 3]) @ np.linalg.inv(host_pose[:3, :3]).T
+        self._points.extend(
+            self.newest, host_xyz, c.uv[ready][good], np.ones(int(good.sum())), anchored=False, ids=c.ids[ready][good]
+        )
+        c.keep(~ready)
 
-def _with_pose(target: KeyframeTarget, world_T_cam: np.ndarray) -> KeyframeTarget:
-    return KeyframeTarget(
-        target.keyframe_id, target.grey, target.depth, target.conf, target.K, world_T_cam, target.capture_ns
-    )
+    def _replenish(self, grey: np.ndarray, world_T_cam: np.ndarray) -> None:
+        """New corners become candidates while points + candidates are fewer than `target_tracks`."""
+        p = self.params
+        wanted = p.target_tracks - len(self._points) - len(self._candidates)
+        if wanted < p.target_tracks // 4:
+            return
+        mask = np.full(grey.shape, 255, np.uint8)
+        for u, v in np.concatenate([self._points.uv, self._candidates.uv]).astype(int):
+            cv2.circle(mask, (int(u), int(v)), p.min_corner_distance, 0, -1)
+        corners = cv2.goodFeaturesToTrack(
+            grey, maxCorners=wanted, qualityLevel=p.quality_level, minDistance=p.min_corner_distance, mask=mask
+        )
+        if corners is not None:
+            self._candidates.extend(corners.reshape(-1, 2), world_T_cam, self._new_ids(len(corners)))
+
+    def _lost(self, tracked: int, inliers: int = 0) -> TrackResult:
+        keyframe_id = -1 if self.newest is None else self.newest
+        nan = float("nan")
+        return TrackResult(keyframe_id, None, tracked, inliers, -1, nan, nan, nan, nan)
+
+
+def _pixels(uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and columns of the integer pixels nearest to `uv` (N, 2), inside the 224 view."""
+    cols = np.clip(np.round(uv[:, 0]).astype(int), 0, IMAGE_SIZE - 1)
+    rows = np.clip(np.round(uv[:, 1]).astype(int), 0, IMAGE_SIZE - 1)
+    return rows, cols
+
+
+def _rays(K_inv: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    return np.column_stack([uv, np.ones(len(uv))]) @ K_inv.T
+
+
+def _midpoints(origin_a: np.ndarray, ray_a: np.ndarray, origin_b: np.ndarray, ray_b: np.ndarray) -> np.ndarray:
+    """Midpoints of the shortest segments between rays a and b (N each)."""
+    w0 = origin_a - origin_b
+    a, b, c = np.sum(ray_a * ray_a, 1), np.sum(ray_a * ray_b, 1), np.sum(ray_b * ray_b, 1)
+    d, e = np.sum(ray_a * w0, 1), np.sum(ray_b * w0, 1)
+    denom = np.maximum(a * c - b * b, 1e-12)
+    s, t = (b * e - c * d) / denom, (a * e - b * d) / denom
+    return 0.5 * ((origin_a + s[:, None] * ray_a) + (origin_b + t[:, None] * ray_b))

@@ -24,6 +24,8 @@ class Frame:
 
     `timestamp_ns` is the capture time: host-monotonic for live cameras, the recording's
     own clock for files (TUM / EuRoC timestamps). `depth` is metres, aligned to `rgb`.
+    `source_ns` is the recording's own time of a frame replayed like a camera (None live),
+    so that its poses can be evaluated against the recording's ground truth.
     """
 
     rgb: np.ndarray
@@ -32,6 +34,7 @@ class Frame:
     depth: np.ndarray | None = None
     imu: tuple[ImuSample, ...] = ()
     intrinsics: np.ndarray | None = None
+    source_ns: int | None = None
 
     def __post_init__(self) -> None:
         if self.rgb.ndim != 3 or self.rgb.shape[2] != 3 or self.rgb.dtype != np.uint8:

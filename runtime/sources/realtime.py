@@ -41,7 +41,7 @@ class RealtimeSource(CaptureThreadSource):
                     time.sleep(min(0.005, wait_ns * 1e-9))
                 if self._stop.is_set():
                     break
-                self.slot.put(replace(frame, timestamp_ns=time.monotonic_ns()))
+                self.slot.put(replace(frame, timestamp_ns=time.monotonic_ns(), source_ns=frame.timestamp_ns))
         except BaseException as err:  # re-raised in the consumer's thread
             error = err
         finally:

@@ -1,0 +1,130 @@
+"""The keyframe process's job: build the SLAM pipeline there, finish and write it at the end.
+
+A `SlamJob` is a small picklable description (model folder, config, frontend factory, output
+folder), because the keyframe process is spawned: it builds its ONNX sessions itself and never
+inherits any of the parent's. `--frontend-factory package.module:callable` (or a Python
+callable) replaces the ONNX frontend with any object following `vista_edge.frontend.Frontend`.
+"""
+
+from __future__ import annotations
+
+import importlib
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from runtime.live.keyframes import SlamBackend
+from vista_edge.errors import ConfigError
+
+MAX_QUEUED_UNITS = 3  # beyond this, the oldest extra neighbour passes give way to new anchors
+
+
+def keyframe_threads() -> int:
+    """Inference threads for keyframe work: all cores but one, which stays with the frame loop."""
+    import os
+
+    return max(1, (os.cpu_count() or 2) - 1)
+
+
+def live_config(source: str | None) -> Any:
+    """The `live` preset with a preset or YAML file's keys on top (a user YAML starts from `live`)."""
+    from vista_edge.config import PRESETS, load_config, parse_yaml
+
+    if source is None or str(source) in PRESETS:
+        return load_config(source or "live")
+    path = Path(source)
+    if not path.is_file():
+        return load_config(source)  # its one-line error names the fix
+    return load_config("live", parse_yaml(path.read_text(encoding="utf-8"), str(path)))
+
+
+def resolve_factory(spec: str | Callable[[], Any]) -> Callable[[], Any]:
+    """`package.module:callable` -> the callable (or a callable as is); ConfigError naming the fix."""
+    if callable(spec):
+        return spec
+    module_name, sep, attribute = spec.partition(":")
+    if not sep or not module_name or not attribute:
+        raise ConfigError(f"bad --frontend-factory {spec!r}: use package.module:callable")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as err:
+        raise ConfigError(
+            f"--frontend-factory {spec!r}: cannot import {module_name!r} ({err}): check PYTHONPATH"
+        ) from None
+    factory = getattr(module, attribute, None)
+    if not callable(factory):
+        raise ConfigError(f"--frontend-factory {spec!r}: {module_name} has no callable {attribute!r}")
+    return factory
+
+
+class ShedLoad:
+    """`SlamBackend` that keeps the queue of deferred units bounded, so anchors never wait behind it."""
+
+    def __init__(self, backend: SlamBackend, max_units: int = MAX_QUEUED_UNITS) -> None:
+        self.backend = backend
+        self.max_units = max_units
+
+    @property
+    def slam(self) -> Any:
+        return self.backend.slam
+
+    @property
+    def backlog(self) -> int:
+        return self.backend.backlog
+
+    def take_frame(self, frame: Any) -> Any:
+        snapshot = self.backend.take_frame(frame)
+        self.backend.slam.shed_deferred_passes(self.max_units)
+        return snapshot
+
+    def run_deferred(self) -> Any:
+        return self.backend.run_deferred()
+
+    def finish(self) -> None:
+        self.backend.finish()
+
+
+@dataclass(frozen=True)
+class SlamJob:
+    """Everything the keyframe process needs; picklable (it crosses a spawn)."""
+
+    output: Path
+    model: str | None = None
+    config: str | None = None
+    frontend_factory: str | Callable[[], Any] | None = None
+    shared: tuple[str, ...] = ()  # sys.path entries the factory's module needs (benchmarks, tests)
+
+    def build(self) -> ShedLoad:
+        import sys
+
+        from vista_edge.slam import Slam
+
+        for entry in self.shared:
+            if entry not in sys.path:
+                sys.path.insert(0, entry)
+        if self.frontend_factory is not None:
+            frontend = resolve_factory(self.frontend_factory)()
+        else:
+            from runtime.inputs import open_frontend
+
+            frontend = open_frontend(self.model, threads=keyframe_threads())
+        slam = Slam(frontend, live_config(self.config), live=True, background_pgo=True)
+        return ShedLoad(SlamBackend(slam))
+
+    def finish(self, backend: ShedLoad, info: dict, shorten: threading.Event) -> dict:
+        """Full PGO (skipped after a second stop request), then the pipeline's output folder."""
+        from runtime.run_summary import run_summary
+        from vista_edge.outputs import collect_results, write_output_folder
+
+        slam = backend.slam
+        if shorten.is_set():
+            slam.pgo.close()
+        else:
+            backend.finish()
+        stats = slam.stats()
+        summary = run_summary(slam, info["wall_seconds"], info["interrupted"], False, self.model)
+        summary["live"] = info["live"]
+        write_output_folder(collect_results(slam, [], summary), self.output)
+        return {"keyframes": stats.keyframes, "passes_shed": stats.passes_shed, "pgo_runs": stats.pgo_runs}

@@ -1,0 +1,83 @@
+"""`live_summary.json`: what a user counts — tracked frames, lost frames, rates, latencies, accuracy.
+
+A lost pose is not a pose: the tracked-pose rate counts quality >= 0 samples only, and the
+capture-to-send latency is that of tracked poses. The anchor latency is the time from the
+keyframe process taking a frame to the tracker leading with its keyframe. When the replayed
+recording has ground truth (`groundtruth.txt` of a TUM folder), the ATE of the tracked stream
+and of the keyframe trajectory are reported side by side (Sim(3)-aligned).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from runtime.live.loop import LiveLoop
+from vista_edge import json_safe
+from vista_edge.errors import OutputError, VistaEdgeError
+
+
+def live_summary(loop: LiveLoop, source: Any, wall_s: float, stopped_by: str | None, worker: Any) -> dict:
+    stats = loop.stats
+    return {
+        "frames": stats.frames,
+        "tracked": stats.tracked,
+        "lost": stats.lost,
+        "tracked_fraction": stats.tracked / stats.frames if stats.frames else None,
+        "tracked_pose_rate_hz": stats.tracked / wall_s if wall_s > 0 else 0.0,
+        "tracked_latency_ms_median": stats.tracked_latency.ms(50),
+        "tracked_latency_ms_p99": stats.tracked_latency.ms(99),
+        "anchor_latency_ms_median": stats.anchor_latency.ms(50),
+        "anchor_latency_ms_p99": stats.anchor_latency.ms(99),
+        "tracked_before_metric_scale": stats.unscaled_frames,
+        "frames_dropped_by_source": getattr(source, "dropped", 0),
+        "frames_sent_to_keyframe_process": getattr(worker, "sent", 0),
+        "urgent_frames": stats.urgent_frames,
+        "anchors_received": stats.anchors_received,
+        "anchors_skipped": stats.anchors_skipped,
+        "keyframe_switches": stats.keyframe_switches,
+        "keyframes": stats.keyframes,
+        "snapshot_generation": stats.snapshot_generation,
+        "pose_graph_corrections": stats.corrections,
+        "loop_closures": stats.loop_closures,
+        "reset_counter": loop.stream.reset_counter,
+        "resets": loop.stream.resets,
+        "resets_by_reason": dict(loop.stream.reset_reasons),
+        "blended_corrections": loop.stream.blends,
+        "metric_scale": loop.metric.value,
+        "levelled_from": loop.levelled_from,
+        "frame_step_ms_median": stats.step.ms(50),
+        "frame_step_ms_p99": stats.step.ms(99),
+        "wall_seconds": wall_s,
+        "stopped_by": stopped_by or "end of input",
+    }
+
+
+def evaluate_stream(args: argparse.Namespace, output: Path) -> dict | None:
+    """ATE (m, Sim(3)-aligned) of the tracked stream and the keyframes against the recording's ground truth."""
+    folder = getattr(args, "tum", None)
+    truth = Path(folder) / "groundtruth.txt" if folder else None
+    if truth is None or not truth.is_file():
+        return None
+    from vista_edge.evaluation import evaluate_ate
+    from vista_edge.formats.tum import read_tum
+
+    reference = read_tum(truth)
+    result: dict[str, Any] = {"groundtruth": str(truth)}
+    for key, name in (("stream", "live_poses.tum"), ("keyframes", "trajectory_tum.txt")):
+        try:
+            ate = evaluate_ate(read_tum(output / name), reference)
+            result[f"{key}_ate_rmse_m"], result[f"{key}_pairs"] = ate.rmse, ate.pairs
+        except (VistaEdgeError, OSError, ValueError):
+            result[f"{key}_ate_rmse_m"], result[f"{key}_pairs"] = None, 0  # too few poses to align
+    return result
+
+
+def write_live_summary(summary: dict, folder: Path) -> None:
+    try:
+        (folder / "live_summary.json").write_text(json_safe.dumps(summary), encoding="utf-8")
+    except OSError as err:
+        raise OutputError(
+            f"cannot write live_summary.json to {folder} ({err.strerror}): choose a writable -o DIR"
+        ) from None
