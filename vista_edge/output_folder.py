@@ -35,7 +35,7 @@ RUN_FILES = frozenset(
 )
 LIVE_PREFIX = "live_"
 # What the small files of a run need (trajectory, summary, plot, live poses): below it, refuse.
-MIN_FREE_BYTES = 4 * 1024 * 1024
+MIN_FREE_BYTES = 512 * 1024
 
 
 def describe_os_error(err: OSError) -> str:
