@@ -61,6 +61,20 @@ def test_read_only_output_is_refused_before_the_run(tum: Path, read_only: Path) 
     _refused_before_the_model(run)
 
 
+@pytest.mark.parametrize("case", ["file", "earlier run"])
+def test_live_runs_check_the_output_before_they_start(tum: Path, tmp_path: Path, case: str) -> None:
+    out = tmp_path / "out"
+    if case == "file":
+        out.write_text("taken")
+    else:
+        out.mkdir()
+        (out / "live_poses.tum").write_text("# an earlier flight\n")
+    live = ("--realtime", "--udp-json", "127.0.0.1:9")
+    run = run_to_end("vista-edge", "--tum", str(tum), "-o", str(out), *live)
+    assert_one_line_error(run, "is a file" if case == "file" else "--overwrite")
+    assert "phase: start" in run.stderr and "tiny random model" not in run.stderr
+
+
 def test_too_little_free_space_is_refused_before_the_run(tum: Path, tmp_path: Path, monkeypatch, capsys) -> None:
     monkeypatch.setattr(output_folder.shutil, "disk_usage", lambda _path: type("Usage", (), {"free": 1000})())
     assert main(["--tum", str(tum), "-o", str(tmp_path / "out"), "-q"]) == 2
