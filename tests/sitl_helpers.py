@@ -22,6 +22,7 @@ from pymavlink import mavutil
 
 SITL_DIR = SHARED / "tools" / "sitl"
 GCS_PORT_BASE = 5760
+JSON_PORT_BASE = 9002  # `--model JSON`: SITL sends its servo packets here (+ 10 per instance)
 STARTUP_TIMEOUT_S = 60.0
 README = REPO / "README.md"
 # The README block of ArduPilot parameters starts after this line.
@@ -53,12 +54,13 @@ def _port_free(port: int, kind: int) -> bool:
 
 
 def free_instance() -> int:
-    """An instance number whose ports (GCS TCP, physics UDP) nobody holds, spread by our pid."""
+    """An instance number whose ports (GCS TCP, simulator and JSON physics UDP) nobody holds, spread by our pid."""
     start = 20 + os.getpid() % 40
     for offset in range(60):
         instance = 20 + (start + offset) % 60
-        if _port_free(GCS_PORT_BASE + 10 * instance, socket.SOCK_STREAM) and _port_free(
-            5501 + 10 * instance, socket.SOCK_DGRAM
+        udp = (5501 + 10 * instance, JSON_PORT_BASE + 10 * instance)
+        if _port_free(GCS_PORT_BASE + 10 * instance, socket.SOCK_STREAM) and all(
+            _port_free(port, socket.SOCK_DGRAM) for port in udp
         ):
             return instance
     raise RuntimeError("no free SITL instance number between 20 and 79")
@@ -67,9 +69,16 @@ def free_instance() -> int:
 class Sitl:
     """One running `arducopter` and a ground-station connection to it that records every message."""
 
-    def __init__(self, workdir: Path, serial1: str, model: str = "quad", extra: tuple[str, ...] = ()) -> None:
+    def __init__(
+        self,
+        workdir: Path,
+        serial1: str,
+        model: str = "quad",
+        extra: tuple[str, ...] = (),
+        instance: int | None = None,
+    ) -> None:
         self.workdir = workdir
-        self.instance = free_instance()
+        self.instance = free_instance() if instance is None else instance
         self.log_path = workdir / "arducopter.log"
         self._log = self.log_path.open("w")
         command = [
