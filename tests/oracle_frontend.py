@@ -35,7 +35,7 @@ LEGACY_CACHE = REPO / ".cache" / "scenes"  # where renders lived before the user
 def scenes_version() -> str:
     """Hash of the scenes tool's sources and requirements: a render is valid for this version only."""
     digest = hashlib.blake2b(digest_size=8)
-    for path in sorted(SCENES_TOOL.glob("*.py")) + [SCENES_TOOL / "requirements.txt"]:
+    for path in [*sorted(SCENES_TOOL.glob("*.py")), SCENES_TOOL / "requirements.txt"]:
         digest.update(path.name.encode() + b"\0" + path.read_bytes())
     return digest.hexdigest()
 
