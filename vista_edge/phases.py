@@ -25,10 +25,10 @@ def announce(program: str, name: str) -> None:
     """Mark the start of phase `name` (printed only when the harness asked for it)."""
     if not os.environ.get(PHASES_ENV):
         return
+    signals = stop_signals()
+    seen = len(signals.received)  # counted before the line goes out: the harness may answer at once
     print(f"{program}: phase: {name}", file=sys.stderr, flush=True)
     if name in os.environ.get(HOLD_ENV, "").split(","):
-        signals = stop_signals()
-        seen = len(signals.received)
         deadline = time.monotonic() + HOLD_MAX_S
         while len(signals.received) == seen and time.monotonic() < deadline:
             time.sleep(HOLD_POLL_S)
