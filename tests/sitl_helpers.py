@@ -99,7 +99,11 @@ class Sitl:
         self.messages: list[tuple[float, object]] = []
         self._changed = threading.Condition()
         self._stop = threading.Event()
-        self.gcs = self._connect()
+        try:
+            self.gcs = self._connect()
+        except BaseException:
+            self._kill()  # a SITL that never answered must not outlive the test
+            raise
         self._reader = threading.Thread(target=self._read_loop, name="sitl-gcs", daemon=True)
         self._reader.start()
 
@@ -126,6 +130,9 @@ class Sitl:
         self._reader.join(timeout=2.0)
         with contextlib.suppress(OSError):
             self.gcs.close()
+        self._kill()
+
+    def _kill(self) -> None:
         self._process.terminate()
         try:
             self._process.wait(timeout=5.0)
