@@ -35,6 +35,7 @@ def test_help_explains_the_command() -> None:
         assert word in result.stdout, word
 
 
+@pytest.mark.slow  # a full export in a subprocess; CI runs it
 def test_tiny_int8_export_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "int8"
     result = _run("--tiny", "--seed", "3", "-o", str(out), "--precision", "int8")
@@ -82,13 +83,14 @@ def checkpoints(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 @pytest.mark.parametrize(
     ("case", "fragment"),
     [
+        # one torch start-up each: the quick run keeps one, test_export_checkpoint covers the rest in-process
         ("missing_file", "does not exist"),
-        ("text", "not a"),
-        ("truncated", "truncated"),
-        ("missing_keys", "2 STA keys missing (dec_norm.weight, dec_norm.bias)"),
-        ("unexpected", "1 unexpected keys (bogus.weight)"),
-        ("shape", "wrong shape"),
-        ("int", "dtype torch.int32"),
+        pytest.param("text", "not a", marks=pytest.mark.slow),
+        pytest.param("truncated", "truncated", marks=pytest.mark.slow),
+        pytest.param("missing_keys", "2 STA keys missing (dec_norm.weight, dec_norm.bias)", marks=pytest.mark.slow),
+        pytest.param("unexpected", "1 unexpected keys (bogus.weight)", marks=pytest.mark.slow),
+        pytest.param("shape", "wrong shape", marks=pytest.mark.slow),
+        pytest.param("int", "dtype torch.int32", marks=pytest.mark.slow),
     ],
 )
 def test_bad_checkpoint_is_one_line_and_exit_2(
@@ -108,6 +110,7 @@ def test_bad_override_and_usage(checkpoints: dict[str, Path], tmp_path: Path) ->
     assert usage.returncode == 2 and "CHECKPOINT or --tiny" in usage.stderr
 
 
+@pytest.mark.slow  # a full export in a subprocess; CI runs it
 def test_real_checkpoint_exports(checkpoints: dict[str, Path], tmp_path: Path) -> None:
     result = _run(str(checkpoints["good"]), "-o", str(tmp_path / "fp32"))
     assert result.returncode == 0, result.stderr

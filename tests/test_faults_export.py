@@ -28,6 +28,7 @@ def test_an_existing_unwritable_folder_is_one_line(read_only: Path) -> None:
     assert_one_line_error(_export(read_only), "cannot write", program="vista-export")
 
 
+@pytest.mark.slow  # three exports
 def test_a_re_export_is_refused_unless_overwrite(tmp_path: Path) -> None:
     out = tmp_path / "model"
     assert _export(out, "--seed", "1").process.returncode == 0
@@ -42,7 +43,7 @@ def test_a_re_export_is_refused_unless_overwrite(tmp_path: Path) -> None:
     assert_no_temporaries(out)
 
 
-@pytest.mark.parametrize("number", [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.parametrize("number", [signal.SIGTERM, pytest.param(signal.SIGINT, marks=pytest.mark.slow)])
 def test_a_stop_during_export_leaves_no_staging_folder(tmp_path: Path, number: signal.Signals) -> None:
     out = tmp_path / "model"
     phase = "export decoder (fp32)"
@@ -55,6 +56,7 @@ def test_a_stop_during_export_leaves_no_staging_folder(tmp_path: Path, number: s
     assert_no_temporaries(out)
 
 
+@pytest.mark.slow
 def test_an_override_the_checkpoint_does_not_match_blames_the_override(tmp_path: Path) -> None:
     import torch
 

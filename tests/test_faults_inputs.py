@@ -84,6 +84,7 @@ def test_flow_keyframing_reads_every_frame_past_max_view_num(tum: Path, tmp_path
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["config"]["keyframe_detection"] == "flow"
 
 
+@pytest.mark.slow
 def test_flow_keyframing_takes_the_official_keyframes_of_every_frame(tum: Path, tmp_path: Path) -> None:
     run = _run("--tum", str(tum), "-o", str(tmp_path / "out"), "--config", "live")
     assert run.process.returncode == 0, run.stderr

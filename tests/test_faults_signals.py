@@ -33,11 +33,11 @@ def _stopped_run(tum: Path, out: Path, phase: str, number: signal.Signals) -> tu
     ("phase", "number"),
     [
         ("start", signal.SIGINT),  # before any heavy import: once swallowed by importlib
-        ("start", signal.SIGTERM),
-        ("model", signal.SIGTERM),  # while the model loads
-        ("frames", signal.SIGINT),  # mid-run, after the first frame
+        pytest.param("start", signal.SIGTERM, marks=pytest.mark.slow),
+        pytest.param("model", signal.SIGTERM, marks=pytest.mark.slow),  # while the model loads
+        pytest.param("frames", signal.SIGINT, marks=pytest.mark.slow),  # mid-run, after the first frame
         ("frames", signal.SIGTERM),  # what batch systems and containers send
-        ("frames", signal.SIGHUP),  # the terminal went away
+        pytest.param("frames", signal.SIGHUP, marks=pytest.mark.slow),  # the terminal went away
     ],
 )
 def test_a_stop_writes_everything_computed_so_far(tum: Path, tmp_path: Path, phase: str, number) -> None:
@@ -50,7 +50,7 @@ def test_a_stop_writes_everything_computed_so_far(tum: Path, tmp_path: Path, pha
     assert "Traceback" not in run.stderr
 
 
-@pytest.mark.parametrize("number", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("number", [pytest.param(signal.SIGINT, marks=pytest.mark.slow), signal.SIGTERM])
 def test_a_stop_while_writing_still_leaves_complete_files(tum: Path, tmp_path: Path, number) -> None:
     out = tmp_path / "out"
     run, code = _stopped_run(tum, out, "write", number)
@@ -59,7 +59,7 @@ def test_a_stop_while_writing_still_leaves_complete_files(tum: Path, tmp_path: P
     assert summary["frames"] == FRAMES and summary["stopped_by"] == "end of input"
 
 
-@pytest.mark.parametrize("first", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("first", [signal.SIGINT, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)])
 def test_a_second_signal_abandons_the_final_pgo_and_still_writes(tum: Path, tmp_path: Path, first) -> None:
     out = tmp_path / "out"
     run = Run("vista-edge", "--tum", str(tum), "-o", str(out), "--config", "tumrgbd", hold="frames,final-pgo")
@@ -73,6 +73,7 @@ def test_a_second_signal_abandons_the_final_pgo_and_still_writes(tum: Path, tmp_
     assert summary["final_pgo_abandoned"] and summary["stopped_by"] == first.name
 
 
+@pytest.mark.slow
 def test_the_end_of_input_is_exit_0_with_every_frame(tum: Path, tmp_path: Path) -> None:
     run = Run("vista-edge", "--tum", str(tum), "-o", str(tmp_path / "out"), "--config", "tumrgbd")
     assert run.finish() == 0, run.stderr

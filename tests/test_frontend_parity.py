@@ -79,6 +79,7 @@ def test_fp32_parity_with_official(checkpoint: Path, official: dict) -> None:
     assert pair.pose_ij.dtype == np.float64 and pair.pts3d_i.dtype == np.float32
 
 
+@pytest.mark.slow  # converts and runs the full-size network twice; CI runs it
 @pytest.mark.parametrize("precision", ["fp16", "int8"])
 def test_reduced_precision_stays_close_to_official(checkpoint: Path, official: dict, precision: str) -> None:
     tokens_i, tokens_j, pair = _run_pair(_export(checkpoint, precision))
