@@ -22,7 +22,7 @@ from runtime.live.options import add_live_arguments, wants_live
 from runtime.run_summary import run_summary
 from vista_edge.output_folder import prepare_output_folder
 from vista_edge.phases import announce
-from vista_edge.stop import stop_signals
+from vista_edge.stop import Abandoned, stop_signals
 
 PROGRAM = "vista-edge"
 log = logging.getLogger("vista_edge")
@@ -128,8 +128,6 @@ def run(args: argparse.Namespace) -> int:
 
 def final_pgo(slam: Any) -> bool:
     """The full PGO at the end; True when a second stop signal abandoned it (poses as before it)."""
-    from vista_edge.stop import Abandoned
-
     try:
         with stop_signals().abandonable():
             announce(PROGRAM, "final-pgo")
