@@ -46,9 +46,11 @@ def errors(estimate: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
 
 
 def started(scene, k: int = 0, scale: float = 1.0) -> FrameTracker:
+    """A tracker that saw frame k and then got keyframe k: its tracks lifted with k's depth."""
     tracker = FrameTracker()
+    assert tracker.track(scene[1][k], k * FRAME_NS).lost  # no keyframe yet: 2D tracks only
     tracker.add_anchor(anchor_at(scene, k, scale))
-    tracker.start(k, scene[1][k])
+    assert tracker.hand_over(k, scene[1][k]) is not None
     return tracker
 
 
@@ -68,7 +70,7 @@ def test_a_late_keyframe_leads_with_the_tracks_seen_in_its_frame(scene):
     oracle, greys = scene
     tracker = started(scene)
     for k in range(1, 30):
-        tracker.track(greys[k], k * FRAME_NS)
+        assert not tracker.track(greys[k], k * FRAME_NS).lost
     tracker.add_anchor(anchor_at(scene, 12))  # captured at frame 12, arriving at frame 29
     switched = tracker.hand_over(12, greys[29])
     assert switched is not None and switched.anchored >= 20 and tracker.newest == 12
@@ -106,6 +108,19 @@ def test_relocalisation_finds_a_keyframe_after_a_loss(scene):
     assert not result.lost
     position_m, rotation_deg = errors(result.world_T_cam, oracle.seq.pose(6))
     assert position_m < 0.1 and rotation_deg < 2.0
+
+
+def test_a_keyframe_arriving_while_lost_brings_tracking_back(scene):
+    """No pose for 18 frames (no keyframe yet): keyframe 0 arrives and lifts the tracks alive since."""
+    oracle, greys = scene
+    tracker = FrameTracker()
+    for k in range(18):
+        assert tracker.track(greys[k], k * FRAME_NS).lost
+    tracker.add_anchor(anchor_at(scene, 0))
+    result = tracker.hand_over(0, greys[17])
+    assert result is not None and result.anchored >= 20
+    position_m, rotation_deg = errors(result.world_T_cam, oracle.seq.pose(17))
+    assert position_m < 0.05 and rotation_deg < 1.5
 
 
 def test_no_keyframe_yet_is_lost():

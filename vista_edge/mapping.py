@@ -79,6 +79,15 @@ def sim3_scale(s: float) -> np.ndarray:
     return np.diag([s, s, s, 1.0])
 
 
+def nearest_similarity(world_T_node: np.ndarray) -> np.ndarray:
+    """The Sim(3) matrix closest to a 4x4 whose top-left block has drifted from s·R (SVD projection)."""
+    u, singular, vt = np.linalg.svd(world_T_node[:3, :3])
+    out = np.array(world_T_node, dtype=np.float64)
+    out[:3, :3] = float(np.mean(singular)) * (u @ vt)
+    out[3] = (0.0, 0.0, 0.0, 1.0)
+    return out
+
+
 def split_sim3(world_T_node: np.ndarray) -> tuple[np.ndarray, float]:
     """Sim(3) matrix -> (SE(3) matrix with the scale dropped, scale)."""
     linear = world_T_node[:3, :3]
@@ -180,9 +189,14 @@ class ViewGraph:
         self._flush_to_backend()
 
     def _flush_to_backend(self) -> None:
-        """Mirror the pass's nodes (with their final initial poses) and edges into the backend."""
+        """Mirror the pass's nodes (with their final initial poses) and edges into the backend.
+
+        Initial poses are products of chained float32 passes: each is snapped back onto the
+        nearest similarity first, so rounding cannot build up over a long flight.
+        """
         if self.backend is not None:
             for node in range(len(self._backend_ids), len(self.node_poses)):
+                self.node_poses[node] = nearest_similarity(self.node_poses[node])
                 self._backend_ids.append(self.backend.add_node(self.node_views[node], self.node_poses[node]))
             for kind, a, b, measurement, conf in self._pending_edges:
                 a, b = self._backend_ids[a], self._backend_ids[b]

@@ -124,7 +124,9 @@ class Slam:
     `total_frames` (recorded input) lets `stride` keyframing cap at `max_view_num` as the
     official does. `retrieval` replaces the loop retrieval chosen by `vocab_path`. `live`: see
     the module docstring (anchor pass first, deferred units, no cap); `background_pgo` runs
-    every PGO in a worker thread.
+    every PGO in a worker thread. `stream_pgo_every` adds a windowed PGO over the last
+    2 x that many keyframes every that many keyframes (live: the poses tracking anchors to are
+    optimised ones, not a chain of raw passes between the official `pgo_every` runs).
     """
 
     def __init__(
@@ -136,9 +138,11 @@ class Slam:
         retrieval: object | None = None,
         live: bool = False,
         background_pgo: bool = False,
+        stream_pgo_every: int | None = None,
     ) -> None:
         self.config = coerce_config(config)
         self.live = live
+        self.stream_pgo_every = stream_pgo_every
         self.frontend = frontend
         self.timer = StageTimer()
         self.keyframer = self._make_keyframer(total_frames)
@@ -151,6 +155,8 @@ class Slam:
         self.pgo = PgoScheduler(self.graph, background=background_pgo)
         self._deferred: deque[tuple[int, str, Callable[[], None]]] = deque()  # (view, kind, unit) in order
         self._passes_shed = 0
+        self._first_pass_conf: list[float] = []  # per view: pose confidence of its first pass
+        self._last_pass_conf = 0.0
         self._unit_running = False  # a unit interrupted by Ctrl-C leaves its keyframe incomplete
         self._pgo_due = False  # a PGO was due but the background worker was still busy
         self._encoded: list[EncodedView] = []
@@ -294,12 +300,18 @@ class Slam:
             partners.reverse()  # the newest keyframe first: its pass gives tracking the new pointmap
         if partners:
             self._connect(i, partners[0])
+            self._first_pass_conf.append(self._last_pass_conf)
+        else:
+            self._first_pass_conf.append(1.0)  # the first keyframe defines the world
         for j in partners[1:]:
             self._deferred.append((i, "pass", functools.partial(self._connect, i, j)))
         if self.loop_detector is not None:
             self._deferred.append((i, "loops", functools.partial(self._close_loops, i, grey_view, encoded)))
         if self.graph.view_count % self.config.pgo_every == 0:
             self._deferred.append((i, "pgo", functools.partial(self._optimize, full=False)))
+        elif self.stream_pgo_every and self.graph.view_count % self.stream_pgo_every == 0:
+            window = 2 * self.stream_pgo_every
+            self._deferred.append((i, "pgo", functools.partial(self._optimize, full=False, window=window)))
         self._advance_complete()
         return i
 
@@ -319,6 +331,7 @@ class Slam:
                 self._encoded[i], self._encoded[j], min_pose_conf=None if adjacent else threshold
             )
         is_loop = i - j > self.config.neighbor_edge_num
+        self._last_pass_conf = float(pair.conf_ij)
         if pair.conf_ij < threshold and not adjacent:
             self._passes_rejected += 1
             self._loops_rejected += int(is_loop)
@@ -336,7 +349,7 @@ class Slam:
             log.debug("accept pass (%d, %d): pose conf %.3f", i, j, pair.conf_ij)
         return True
 
-    def _optimize(self, *, full: bool) -> bool:
+    def _optimize(self, *, full: bool, window: int | None = None) -> bool:
         """Windowed (or full) PGO; False when `pgo: false`, nothing to optimise, or the worker is busy.
 
         A background run refused because one is still running is retried at the next step,
@@ -346,7 +359,7 @@ class Slam:
             return False
         free = None
         if not full:
-            first_view = self.graph.view_count - 2 * self.config.pgo_every
+            first_view = self.graph.view_count - (window or 2 * self.config.pgo_every)
             if first_view > 0:
                 free = self.graph.window_nodes(first_view, self._loop_views)
         with self.timer.stage("optimisation"):
@@ -377,6 +390,19 @@ class Slam:
         if not self._complete:
             return None
         return split_sim3(self.graph.best_pose(self._complete - 1))[0]
+
+    def first_pass_confidence(self, view_id: int) -> float:
+        """The network's pose confidence of the view's first pass (how far its first node's pose can be trusted)."""
+        return self._first_pass_conf[view_id]
+
+    def first_node_pose(self, view_id: int) -> np.ndarray:
+        """Sim(3) world_T_cam of the view's first node — the node whose pointmap a live anchor carries.
+
+        A view's best node can change as later passes add nodes, each in its own pass's units;
+        a pointmap must be placed with the pose of the node it came from.
+        """
+        nodes = self.graph.views[view_id].nodes
+        return self.graph.node_poses[nodes[0]] if nodes else np.eye(4)
 
     def trajectory(self) -> tuple[np.ndarray, np.ndarray]:
         """Keyframe timestamps (N,) and camera->world SE(3) poses (N, 4, 4) of the best nodes."""

@@ -27,7 +27,8 @@ class MapSnapshot:
     """One published state of the keyframe side.
 
     `generation` increases by one per snapshot; `anchor` is a new keyframe to track against
-    (None: none new); `world_T_keyframes` maps the newest keyframes' ids to Sim(3) poses;
+    (None: none new); `world_T_keyframes` maps the newest keyframes' ids to the Sim(3) poses of their first nodes
+    (whose pointmaps the anchors carry);
     `loops_merged` counts loop edges covered by merged pose-graph results (a rise means a loop
     closure reached the poses); `keyframes` is the graph's keyframe count; `metric_ratio` the
     stereo-depth scale of the new keyframe (metres per world unit), if its frame had depth.
@@ -68,7 +69,8 @@ class SlamBackend:
                     depth=keyframe.depth.astype(np.float32),
                     conf=keyframe.conf.astype(np.float32),
                     K=np.asarray(keyframe.K, dtype=np.float64),
-                    world_T_cam=keyframe.world_T_cam_sim3,
+                    world_T_cam=self.slam.first_node_pose(step.view_id).copy(),
+                    pose_conf=self.slam.first_pass_confidence(step.view_id),
                     capture_ns=frame.timestamp_ns,
                     chosen_ns=chosen_ns,
                 )
@@ -87,7 +89,7 @@ class SlamBackend:
     def _snapshot(self, anchor: KeyframeAnchor | None, ratio: float | None) -> MapSnapshot:
         self._generation += 1
         count = self.slam.graph.view_count
-        poses = {v: self.slam.graph.best_pose(v).copy() for v in range(max(0, count - POSE_WINDOW), count)}
+        poses = {v: self.slam.first_node_pose(v).copy() for v in range(max(0, count - POSE_WINDOW), count)}
         stats = self.slam.stats()
         return MapSnapshot(self._generation, anchor, poses, stats.loops_merged, count, ratio)
 

@@ -132,7 +132,8 @@ class LiveLoop:
             reference = transform_pose(np.linalg.inv(correction), track.world_T_cam)
         switched = self._hand_over(grey_view, track)
         if switched is not None:
-            reference = track.world_T_cam if reference is None else reference
+            if reference is None and not track.lost:
+                reference = track.world_T_cam
             track = switched
             events.add(Event.KEYFRAME_SWITCH)
         # a pass needs overlap: ask early, the next keyframe arrives an anchor's latency later
@@ -160,26 +161,23 @@ class LiveLoop:
         return correction
 
     def _track(self, grey_view: np.ndarray, capture_ns: int) -> TrackResult:
-        """Track; while lost, start from the first anchor or relocalise every few frames."""
+        """Track; while lost, relocalise every few frames (a waiting keyframe may also bring it back)."""
         tracker = self.tracker
-        if tracker.newest is None and self._waiting:
-            first = self._waiting.pop()
-            tracker.start(first.keyframe_id, grey_view)
-            self.stats.anchor_latency.add((time.monotonic_ns() - first.chosen_ns) * 1e-9)
         track = tracker.track(grey_view, capture_ns)
         if track.lost and tracker.anchors:
             self._since_loss += 1
             if self._since_loss % RELOCALISE_EVERY == 1:
                 track = tracker.relocalise(grey_view, capture_ns)
-                if not track.lost:
-                    self._waiting = [a for a in self._waiting if a.keyframe_id > tracker.newest]
         if not track.lost:
             self._since_loss = 0
         return track
 
     def _hand_over(self, grey_view: np.ndarray, track: TrackResult) -> TrackResult | None:
-        """Lead with the newest waiting anchor that this frame can see; its re-solved track."""
-        if track.lost or not self._waiting:
+        """Lead with the newest waiting anchor that this frame's tracks were seen in; its re-solved track.
+
+        Also how tracking starts and comes back after a loss.
+        """
+        if not self._waiting:
             return None
         for anchor in reversed(self._waiting):
             switched = self.tracker.hand_over(anchor.keyframe_id, grey_view)

@@ -19,6 +19,7 @@ from runtime.live.keyframes import SlamBackend
 from vista_edge.errors import ConfigError
 
 MAX_QUEUED_UNITS = 3  # beyond this, the oldest extra neighbour passes give way to new anchors
+STREAM_PGO_EVERY = 10  # keyframes between the windowed PGOs that keep the anchors' poses optimised
 
 
 def keyframe_threads() -> int:
@@ -110,7 +111,9 @@ class SlamJob:
             from runtime.inputs import open_frontend
 
             frontend = open_frontend(self.model, threads=keyframe_threads())
-        slam = Slam(frontend, live_config(self.config), live=True, background_pgo=True)
+        slam = Slam(
+            frontend, live_config(self.config), live=True, background_pgo=True, stream_pgo_every=STREAM_PGO_EVERY
+        )
         return ShedLoad(SlamBackend(slam))
 
     def finish(self, backend: ShedLoad, info: dict, shorten: threading.Event) -> dict:

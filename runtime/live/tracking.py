@@ -43,7 +43,9 @@ class KeyframeAnchor:
     `grey` (224, 224) uint8 network view; `depth` (224, 224) z-depth in its pass's units;
     `conf` (224, 224) >= 1; `K` (3, 3) of the 224 view; `world_T_cam` its Sim(3) pose
     ([[s R, t], [0, 1]], pass units -> world); `capture_ns` when its frame was captured and
-    `chosen_ns` when the keyframe process took it (host monotonic clock).
+    `chosen_ns` when the keyframe process took it (host monotonic clock); `pose_conf` the
+    network's confidence in the pass that placed it (below `trusted_pose_conf`, tracking's own
+    pose of that frame places it instead).
     """
 
     keyframe_id: int
@@ -54,6 +56,7 @@ class KeyframeAnchor:
     world_T_cam: np.ndarray
     capture_ns: int
     chosen_ns: int = 0
+    pose_conf: float = 1.0
 
     def __post_init__(self) -> None:
         size = (IMAGE_SIZE, IMAGE_SIZE)
@@ -73,7 +76,7 @@ class TrackerParams:
     conf_quantile: float = 0.3  # corners on the least confident 30 % of a pointmap are not used
     lk_window: int = 21
     lk_levels: int = 3
-    forward_backward_px: float = 1.5
+    forward_backward_px: float = 2.0
     ransac_reprojection_px: float = 3.0
     drop_reprojection_px: float = 8.0  # tracks that far off the solved pose leave the map
     ransac_iterations: int = 60
@@ -85,7 +88,10 @@ class TrackerParams:
     max_candidate_frames: int = 45  # candidates that never gain parallax are dropped
     local_map_keyframes: int = 4  # anchors kept for hand-overs and relocalisation
     history_frames: int = 120  # tracked poses kept by capture time, to place late anchors
-    max_anchor_disagreement_deg: float = 8.0  # a keyframe pose further off than this is placed by tracking
+    thin_map: int = 60  # fewer points than this: old candidates join at the median depth
+    promote_after_frames: int = 3
+    hop: bool = True  # also search the anchor's other corners in one LK hop
+    trusted_pose_conf: float = 0.75  # the official rel_pose_thres: a weaker pass's pose is not trusted
     anchor_min_points: int = 20  # an anchor that lifts fewer tracks than this does not lead the map
 
 
@@ -219,6 +225,7 @@ class FrameTracker:
         self._corners: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._seen: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # capture_ns -> (track ids, pixels) then
         self._next_id = 0
+        self._last_ns = 0
         self.newest: int | None = None  # the anchor that hosts new points
         self._points = _Points()
         self._candidates = _Candidates()
@@ -257,19 +264,17 @@ class FrameTracker:
             self._points.keep(self._points.host != oldest)
 
     def _place(self, anchor: KeyframeAnchor, slam_pose: np.ndarray) -> np.ndarray:
-        """Sim(3) placing the anchor where tracking saw its frame, if SLAM's pose disagrees badly; else identity.
+        """Sim(3) placing the anchor where tracking saw its frame when its pass was weak; else identity.
 
-        A keyframe chained through a weak pass (little overlap, the network's pose garbage) would
-        drag the stream tens of degrees off; tracking's own pose of the same instant is then the
-        better start, and later pose-graph corrections still move it (as changes of SLAM's pose).
+        A keyframe chained through a weak pass (little overlap: the network's pose is garbage and
+        says so with a low confidence) would drag the stream tens of degrees off; tracking's own
+        pose of the same instant is then the better start, and later pose-graph corrections still
+        move it (as changes of SLAM's pose).
         """
         tracked = self._history.get(anchor.capture_ns)
-        if tracked is None:
+        if tracked is None or anchor.pose_conf >= self.params.trusted_pose_conf:
             return np.eye(4)
-        rotation, scale = split_sim3(slam_pose)
-        off = so3.log(tracked[:3, :3].T @ rotation[:3, :3])
-        if np.degrees(np.linalg.norm(off)) <= self.params.max_anchor_disagreement_deg:
-            return np.eye(4)
+        _, scale = split_sim3(slam_pose)
         self.placed_by_tracking += 1
         target = tracked.copy()
         target[:3, :3] *= scale  # keep SLAM's scale for the pointmap
@@ -321,8 +326,8 @@ class FrameTracker:
         """
         anchor = self.anchors.get(anchor_id)
         seen = self._seen.get(anchor.capture_ns) if anchor is not None else None
-        pose = self.last_pose
-        if seen is None or pose is None:
+        pose = self.last_pose  # None while lost: then this is how tracking comes back
+        if seen is None:
             return None
         ids_then, uv_then = seen
         valid = valid_mask(anchor, self.params.conf_quantile)
@@ -338,7 +343,10 @@ class FrameTracker:
             lifted_xyz.append(xyz)
             lifted_conf.append(conf)
         ids = np.concatenate(lifted_ids)
-        if len(ids) < self.params.anchor_min_points:
+        hop_uv, hop_xyz, hop_conf = self._hop(
+            anchor, grey, pose if self.params.hop else None, uv_then[np.isin(ids_then, ids)]
+        )
+        if len(ids) + len(hop_uv) < self.params.anchor_min_points:
             return None
         before = (self._points, self._candidates, self.newest, self._K)
         points = _Points(**{name: getattr(before[0], name).copy() for name in _Points.__dataclass_fields__})
@@ -347,18 +355,68 @@ class FrameTracker:
         id_now = np.concatenate([points.ids, candidates.ids])
         position = {int(i): k for k, i in enumerate(id_now)}
         moved_uv = uv_now[[position[int(i)] for i in ids]]
-        # the anchor leads: the lifted tracks become its points; triangulated ones give way
-        points.keep(points.anchored & ~np.isin(points.ids, ids))
+        # the anchor leads: the lifted tracks become its points; triangulated ones wait for its pose
+        lifted = np.isin(points.ids, ids)
+        triangulated = _Points(
+            **{name: getattr(points, name)[~points.anchored & ~lifted] for name in _Points.__dataclass_fields__}
+        )
+        triangulated_world = self._world(triangulated.host, triangulated.xyz)
+        points.keep(points.anchored & ~lifted)
         candidates.keep(~np.isin(candidates.ids, ids))
         points.extend(anchor_id, np.concatenate(lifted_xyz), moved_uv, np.concatenate(lifted_conf), True, ids)
+        points.extend(anchor_id, hop_xyz, hop_uv, hop_conf, True, self._new_ids(len(hop_uv)))
         self._points, self._candidates, self.newest, self._K = points, candidates, anchor_id, anchor.K
-        result = self._solve(self._world(self._points.host, self._points.xyz), pose)
+        # lifted tracks were not checked while they waited: only those that fit the pose stay
+        result = self._solve(self._world(self._points.host, self._points.xyz), pose, self.params.ransac_reprojection_px)
         if result.lost or result.anchored < self.params.anchor_min_points // 2:
             self._points, self._candidates, self.newest, self._K = before
             return None
-        self._motion[-1] = (self._motion[-1][0], result.world_T_cam)
+        if pose is None:  # after a loss, where the candidates were first seen is unknown: start them afresh
+            self._candidates = _Candidates()
+        else:  # the world moved under the camera: carry what was measured in the old one along
+            delta = result.world_T_cam @ invert_rigid(pose)
+            self._candidates.first_pose = delta @ self._candidates.first_pose
+            self._history = {t: delta @ past for t, past in self._history.items()}
+            moved = triangulated_world @ delta[:3, :3].T + delta[:3, 3]
+            host = self.poses[anchor_id]
+            host_xyz = (moved - host[:3, 3]) @ np.linalg.inv(host[:3, :3]).T
+            self._points.extend(anchor_id, host_xyz, triangulated.uv, triangulated.conf, False, triangulated.ids)
+        self._motion = [(self._last_ns, result.world_T_cam)]
+        self._history[self._last_ns] = result.world_T_cam
         self._replenish(grey, result.world_T_cam)
+        self._remember(self._last_ns)  # this frame's tracks as they are now (a keyframe of it may come)
         return result
+
+    def _hop(
+        self, anchor: KeyframeAnchor, grey: np.ndarray, pose: np.ndarray | None, taken: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The anchor's other corners found in `grey` in one LK hop from its own image.
+
+        Started at their projections through the current pose (and the anchor's), so the hop
+        spans any motion since the anchor's capture; corners near a lifted track are skipped.
+        Without a current pose there is no start: nothing.
+        """
+        empty = np.zeros((0, 2), np.float32), np.zeros((0, 3)), np.zeros(0)
+        uv, xyz, conf = self._anchor_corners(anchor)
+        if pose is None or not len(uv):
+            return empty
+        if len(taken):
+            near = (
+                np.min(np.linalg.norm(uv[:, None, :] - taken[None, :, :], axis=2), axis=1)
+                < self.params.min_corner_distance
+            )
+            uv, xyz, conf = uv[~near], xyz[~near], conf[~near]
+        if not len(uv):
+            return empty
+        host = np.full(len(xyz), anchor.keyframe_id)
+        guess = self._project(self._world(host, xyz), pose, fallback=np.full_like(uv, -1.0), K=anchor.K)
+        inside = np.all((guess >= 0) & (guess <= IMAGE_SIZE - 1), axis=1)
+        if not inside.any():
+            return empty
+        keep, moved = self._flow(anchor.grey, grey, uv[inside], guess[inside], hop=True)
+        close = np.linalg.norm(moved - guess[inside], axis=1) < 4 * self.params.ransac_reprojection_px
+        keep &= close  # a hop that slid far from its start found something else
+        return moved[keep], xyz[inside][keep], conf[inside][keep]
 
     def _new_ids(self, count: int) -> np.ndarray:
         ids = np.arange(self._next_id, self._next_id + count, dtype=np.int64)
@@ -367,6 +425,7 @@ class FrameTracker:
 
     def _remember(self, capture_ns: int) -> None:
         """Which tracks were where in this frame (a keyframe of it may arrive later)."""
+        self._last_ns = capture_ns
         self._seen[capture_ns] = (
             np.concatenate([self._points.ids, self._candidates.ids]),
             np.concatenate([self._points.uv, self._candidates.uv]).astype(np.float64),
@@ -413,47 +472,73 @@ class FrameTracker:
     # -- per frame ----------------------------------------------------------------------------
 
     def track(self, grey: np.ndarray, capture_ns: int) -> TrackResult:
-        """Pose of the camera that saw `grey` ((224, 224) uint8 view) at `capture_ns`, or a loss."""
+        """Pose of the camera that saw `grey` ((224, 224) uint8 view) at `capture_ns`, or a loss.
+
+        The 2D tracks go on whether or not a pose is found (also before the first keyframe):
+        a keyframe of any remembered frame can give them depth later (`hand_over`).
+        """
         p = self.params
-        if self._prev_grey is None or len(self._points) < p.min_inliers or self._K is None:
-            self._prev_grey = grey
-            return self._lost(len(self._points))
         predicted = self._predict(capture_ns)
-        world = self._world(self._points.host, self._points.xyz)
-        start = None if predicted is None else self._project(world, predicted, fallback=self._points.uv)
-        keep, moved = self._flow(self._prev_grey, grey, self._points.uv, start)
-        self._points.uv = moved
-        self._points.keep(keep)
-        world = world[keep]
-        if len(self._candidates):
-            keep_c, moved_c = self._flow(self._prev_grey, grey, self._candidates.uv, None)
-            self._candidates.uv = moved_c
-            self._candidates.age += 1
-            self._candidates.keep(keep_c & (self._candidates.age <= p.max_candidate_frames))
+        if self._prev_grey is not None:
+            self._flow_points(grey, predicted)
+            self._flow_candidates(grey)
         self._prev_grey = grey
-        result = self._solve(world, predicted)
+        result = self._lost(len(self._points))
+        if len(self._points) >= p.min_inliers and self._K is not None:
+            world = self._world(self._points.host, self._points.xyz)
+            result = self._solve(world, predicted)
+            if result.lost and predicted is not None:
+                result = self._solve(world, None)  # the prediction may be what failed: solve from scratch
         if result.lost:
             self._motion.clear()
-            self._candidates.keep(np.zeros(len(self._candidates), bool))
-            return result
-        self._motion.append((capture_ns, result.world_T_cam))
-        del self._motion[:-2]
-        self._history[capture_ns] = result.world_T_cam
-        while len(self._history) > self.params.history_frames:
-            del self._history[next(iter(self._history))]
-        self._triangulate(result.world_T_cam)
-        self._replenish(grey, result.world_T_cam)
+            self._replenish(grey, None)
+        else:
+            self._motion.append((capture_ns, result.world_T_cam))
+            del self._motion[:-2]
+            self._history[capture_ns] = result.world_T_cam
+            while len(self._history) > self.params.history_frames:
+                del self._history[next(iter(self._history))]
+            self._triangulate(result.world_T_cam)
+            self._promote(result)
+            self._replenish(grey, result.world_T_cam)
         self._remember(capture_ns)
         return result
 
+    def _flow_points(self, grey: np.ndarray, predicted: np.ndarray | None) -> None:
+        """LK for the map points, started at their predicted pixels; from where they were if that fails."""
+        if not len(self._points):
+            return
+        start = None
+        if predicted is not None and self._K is not None:
+            start = self._project(self._world(self._points.host, self._points.xyz), predicted, self._points.uv)
+        keep, moved = self._flow(self._prev_grey, grey, self._points.uv, start)
+        if start is not None and keep.sum() < 0.5 * len(keep):  # a wrong prediction
+            plain_keep, plain_moved = self._flow(self._prev_grey, grey, self._points.uv, None)
+            if plain_keep.sum() > keep.sum():
+                keep, moved = plain_keep, plain_moved
+        self._points.uv = moved
+        self._points.keep(keep)
+
+    def _flow_candidates(self, grey: np.ndarray) -> None:
+        if not len(self._candidates):
+            return
+        keep, moved = self._flow(self._prev_grey, grey, self._candidates.uv, None)
+        self._candidates.uv = moved
+        self._candidates.age += 1
+        self._candidates.keep(keep & (self._candidates.age <= self.params.max_candidate_frames))
+
     def relocalise(self, grey: np.ndarray, capture_ns: int) -> TrackResult:
-        """Find the newest anchors' points in `grey` by ORB matching (any displacement), then solve PnP."""
+        """Find the newest anchors' points in `grey` by ORB matching (any displacement), then solve PnP.
+
+        On success the matched points replace the map; on failure nothing changes.
+        """
         for anchor_id in reversed(list(self.anchors)):
             anchor = self.anchors[anchor_id]
             matches = self._matcher.match(anchor.grey, valid_mask(anchor, self.params.conf_quantile), grey)
             if len(matches.current_uv) < self.params.min_inliers:
                 continue
             xyz, conf = lift(anchor, matches.keyframe_uv)
+            before = (self._points, self._candidates, self._K, self._prev_grey, self.newest)
             self._points = _Points()
             self._points.extend(anchor_id, xyz, matches.current_uv, conf, anchored=True, ids=self._new_ids(len(xyz)))
             self._candidates = _Candidates()
@@ -464,19 +549,8 @@ class FrameTracker:
                 self._replenish(grey, result.world_T_cam)
                 self._remember(capture_ns)
                 return result
-        self._points = _Points()
-        self._prev_grey = grey
-        return self._lost(0)
-
-    def start(self, anchor_id: int, grey: np.ndarray) -> None:
-        """The first anchor: its own image is the previous frame (before any pose exists)."""
-        anchor = self.anchors[anchor_id]
-        uv, xyz, conf = self._anchor_corners(anchor)
-        self._points = _Points()
-        self._points.extend(anchor_id, xyz, uv, conf, anchored=True, ids=self._new_ids(len(xyz)))
-        self._candidates = _Candidates()
-        self._prev_grey, self._K, self.newest = anchor.grey, anchor.K, anchor_id
-        self._motion = []
+            self._points, self._candidates, self._K, self._prev_grey, self.newest = before
+        return self._lost(len(self._points))
 
     def _predict(self, capture_ns: int) -> np.ndarray | None:
         """This frame's pose under constant velocity from the last two."""
@@ -492,11 +566,13 @@ class FrameTracker:
         rotation = so3.exp(so3.log(step) * ratio) @ pose1[:3, :3]
         return rigid(rotation, pose1[:3, 3] + ratio * (pose1[:3, 3] - pose0[:3, 3]))
 
-    def _project(self, world: np.ndarray, world_T_cam: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    def _project(
+        self, world: np.ndarray, world_T_cam: np.ndarray, fallback: np.ndarray, K: np.ndarray | None = None
+    ) -> np.ndarray:
         """Pixels of world points for a camera at `world_T_cam`; `fallback` where behind it."""
         cam = (world - world_T_cam[:3, 3]) @ world_T_cam[:3, :3]
         z = cam[:, 2]
-        K = self._K
+        K = self._K if K is None else K
         with np.errstate(divide="ignore", invalid="ignore"):
             uv = np.stack([K[0, 0] * cam[:, 0] / z + K[0, 2], K[1, 1] * cam[:, 1] / z + K[1, 2]], axis=1)
         ok = (z > 0) & np.all(np.isfinite(uv), axis=1) & np.all(np.abs(uv) < 4 * IMAGE_SIZE, axis=1)
@@ -529,7 +605,8 @@ class FrameTracker:
         inside = np.all((forward >= 0) & (forward <= IMAGE_SIZE - 1), axis=1)
         return keep & inside, forward
 
-    def _solve(self, world: np.ndarray, predicted: np.ndarray | None) -> TrackResult:
+    def _solve(self, world: np.ndarray, predicted: np.ndarray | None, drop_px: float | None = None) -> TrackResult:
+        """PnP + RANSAC; points further than `drop_px` (default `drop_reprojection_px`) from the pose leave."""
         p, K = self.params, self._K
         tracked = len(world)
         if tracked < p.min_inliers:
@@ -567,7 +644,7 @@ class FrameTracker:
         anchored = int(self._points.anchored[index].sum())
         every, _ = cv2.projectPoints(world, rvec, tvec, K, None)
         error = np.linalg.norm(every.reshape(-1, 2) - uv, axis=1)
-        self._points.keep(error < p.drop_reprojection_px)  # far outliers leave the map; near ones may come back
+        self._points.keep(error < (drop_px or p.drop_reprojection_px))  # far outliers leave; near ones may return
         rms = float(np.sqrt(np.mean(residual**2)))
         quality = int(np.clip(round(100 * count / tracked * min(1.0, count / p.good_inliers)), 1, 100))
         return TrackResult(
@@ -583,6 +660,27 @@ class FrameTracker:
             anchored=anchored,
         )
 
+    def _promote(self, result: TrackResult) -> None:
+        """While the map runs thin, old candidates join it at the scene's median depth.
+
+        Turning on the spot gives no parallax, so nothing can be triangulated, yet the pose
+        still needs points: for a rotation their depth hardly matters. They are marked as
+        not anchored and give way to every keyframe's own points.
+        """
+        p, c = self.params, self._candidates
+        if len(self._points) >= p.thin_map or not len(c) or self.newest is None:
+            return
+        ready = (c.age >= p.promote_after_frames) & np.all(np.isfinite(c.first_pose[:, 0, :]), axis=1)
+        if not ready.any():
+            return
+        pose, K_inv = result.world_T_cam, np.linalg.inv(self._K)
+        rays = _rays(K_inv, c.uv[ready].astype(np.float64))
+        points = (rays * result.median_depth) @ pose[:3, :3].T + pose[:3, 3]
+        host = self.poses[self.newest]
+        host_xyz = (points - host[:3, 3]) @ np.linalg.inv(host[:3, :3]).T
+        self._points.extend(self.newest, host_xyz, c.uv[ready], np.full(int(ready.sum()), 0.5), False, c.ids[ready])
+        c.keep(~ready)
+
     def _triangulate(self, world_T_cam: np.ndarray) -> None:
         """Candidates whose rays now meet at `min_parallax_deg` or more join the map (midpoint method)."""
         c = self._candidates
@@ -592,7 +690,8 @@ class FrameTracker:
         first_rays = np.einsum("nij,nj->ni", c.first_pose[:, :3, :3], _rays(K_inv, c.first_uv))
         rays = _rays(K_inv, c.uv.astype(np.float64)) @ world_T_cam[:3, :3].T
         cos = np.sum(first_rays * rays, axis=1) / (np.linalg.norm(first_rays, axis=1) * np.linalg.norm(rays, axis=1))
-        ready = cos < np.cos(np.radians(self.params.min_parallax_deg))
+        with np.errstate(invalid="ignore"):
+            ready = cos < np.cos(np.radians(self.params.min_parallax_deg))  # NaN (first pose unknown): never
         if not ready.any():
             return
         origin_a, origin_b = c.first_pose[ready, :3, 3], np.broadcast_to(world_T_cam[:3, 3], (int(ready.sum()), 3))
@@ -610,8 +709,12 @@ class FrameTracker:
         )
         c.keep(~ready)
 
-    def _replenish(self, grey: np.ndarray, world_T_cam: np.ndarray) -> None:
-        """New corners become candidates while points + candidates are fewer than `target_tracks`."""
+    def _replenish(self, grey: np.ndarray, world_T_cam: np.ndarray | None) -> None:
+        """New corners become candidates while points + candidates are fewer than `target_tracks`.
+
+        Without a pose (lost) their first camera is unknown (NaN): they cannot be triangulated,
+        but a keyframe of this frame can still lift them.
+        """
         p = self.params
         wanted = p.target_tracks - len(self._points) - len(self._candidates)
         if wanted < p.target_tracks // 4:
@@ -623,7 +726,8 @@ class FrameTracker:
             grey, maxCorners=wanted, qualityLevel=p.quality_level, minDistance=p.min_corner_distance, mask=mask
         )
         if corners is not None:
-            self._candidates.extend(corners.reshape(-1, 2), world_T_cam, self._new_ids(len(corners)))
+            pose = np.full((4, 4), np.nan) if world_T_cam is None else world_T_cam
+            self._candidates.extend(corners.reshape(-1, 2), pose, self._new_ids(len(corners)))
 
     def _lost(self, tracked: int, inliers: int = 0) -> TrackResult:
         keyframe_id = -1 if self.newest is None else self.newest
