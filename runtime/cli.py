@@ -1,4 +1,4 @@
-"""`vista-edge`: run ViSTA-SLAM on recorded or live input, evaluate a trajectory, build a vocabulary.
+"""`vista-edge`: run ViSTA-SLAM on recorded or live input, evaluate a trajectory, build a vocabulary, check the runtime.
 
 Subcommands are dispatched on the first word so that `vista-edge --camera /dev/video0`
 (the main job) needs none. Parsing imports nothing heavy; each job imports its own
@@ -25,6 +25,10 @@ def _dispatch(argv: Sequence[str] | None) -> int:
         from runtime.cli_vocab import main as vocab_main
 
         return vocab_main(args[1:])
+    if args and args[0] == "doctor":
+        from runtime.cli_doctor import main as doctor_main
+
+        return doctor_main(args[1:])
     from runtime.cli_run import main as run_main
     from runtime.cli_values import attach_negative_values
 

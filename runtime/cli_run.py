@@ -17,8 +17,9 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from runtime.inputs import open_frontend, open_source
+from runtime.inputs import choose_providers, open_frontend, open_source, provider_choice
 from runtime.live.options import add_live_arguments, wants_live
+from runtime.providers import check_single_build
 from runtime.run_summary import run_summary
 from vista_edge.output_folder import prepare_output_folder
 from vista_edge.phases import announce
@@ -32,7 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=PROGRAM,
         description="Run ViSTA-SLAM on recorded input (or live, see the camera options).",
-        epilog="Evaluate a trajectory with: vista-edge eval EST GT",
+        epilog="Evaluate a trajectory with: vista-edge eval EST GT; check providers and speed: vista-edge doctor",
     )
     inputs = parser.add_mutually_exclusive_group()
     inputs.add_argument("--images", metavar="GLOB", help="image files, e.g. 'seq/*.png' (quote it)")
@@ -45,28 +46,52 @@ def build_parser() -> argparse.ArgumentParser:
         "--config", metavar="PRESET|YAML", default=None, help="default, 7scenes, tumrgbd, live or a YAML file"
     )
     parser.add_argument("--model", metavar="DIR", default=None, help="export folder from vista-export (default: tiny)")
+    add_provider_arguments(parser)
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress line")
     parser.add_argument("--verbose", action="store_true", help="print every pass decision")
     add_live_arguments(parser)
     return parser
 
 
-def configure_logging(verbose: bool) -> None:
-    """Warnings of every run, recorded or live, print as `vista-edge: message`; --verbose adds pass decisions."""
+def add_provider_arguments(parser: argparse.ArgumentParser) -> None:
+    """--providers and --provider-option (also used by `vista-edge doctor`)."""
+    parser.add_argument(
+        "--providers",
+        metavar="LIST",
+        default=None,
+        help="execution providers in order of preference, CPU always last: e.g. tensorrt,cuda,cpu or "
+        "openvino:GPU,cpu or cuda:1 (default: tensorrt,cuda,cpu, whichever this onnxruntime build has)",
+    )
+    parser.add_argument(
+        "--provider-option",
+        action="append",
+        default=[],
+        metavar="PROVIDER.OPTION=VALUE",
+        help="repeatable, e.g. tensorrt.fp16=false, tensorrt.workspace_gb=4, cuda.conv_algo=heuristic, "
+        "openvino.precision=FP16, cpu.threads=2, cpu.spinning=false (all of them: README, Providers)",
+    )
+
+
+def configure_logging(verbose: bool, quiet: bool = False) -> None:
+    """Warnings of every run, recorded or live, print as `vista-edge: message`; --verbose adds pass decisions.
+
+    The line saying which provider runs each graph prints unless -q."""
     logging.basicConfig(format=f"{PROGRAM}: %(message)s", level=logging.WARNING)  # other libraries stay quiet
     logging.getLogger("vista_edge").setLevel(logging.DEBUG if verbose else logging.WARNING)
+    logging.getLogger("vista_edge.providers").setLevel(logging.WARNING if quiet else logging.INFO)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    configure_logging(args.verbose)
+    configure_logging(args.verbose, args.quiet)
+    check_single_build()  # two onnxruntime builds in one environment: one line, before anything starts
+    choose_providers(provider_choice(args))  # a typo fails before anything opens; live jobs carry it
     announce(PROGRAM, "start")
     prepare_output_folder(args.output, overwrite=args.overwrite)
     if wants_live(args):
         from runtime.live.app import run_live
 
-        with stop_signals().raising():  # the live loop installs its own stop handling
-            return run_live(args)
+        return run_live(args)  # the same deferred stop path: the live loop checks the signals itself
     return run(args)
 
 
@@ -81,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     config = load_config(args.config, {"verbose": True} if args.verbose else None)
     source = open_source(args)
     announce(PROGRAM, "model")
-    frontend = open_frontend(args.model)
+    frontend = open_frontend(args.model, providers=provider_choice(args))
     total = source.expected_frames()
     progress = ProgressLine(total, enabled=not args.quiet)
 

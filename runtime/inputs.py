@@ -32,8 +32,32 @@ def open_source(args: argparse.Namespace) -> Any:
     raise InputError("no input given: use --images GLOB, --video FILE, --tum DIR or --euroc DIR (or a camera option)")
 
 
-def open_frontend(model: str | None, threads: int | None = None) -> Any:
-    """The ONNX frontend of `model`, or the bundled tiny model with a warning."""
+def provider_choice(args: argparse.Namespace) -> Any:
+    """`--providers` / `--provider-option` as a validated `ProviderChoice` (one-line ConfigError otherwise)."""
+    from runtime.providers import parse_choice
+
+    return parse_choice(getattr(args, "providers", None), getattr(args, "provider_option", None) or ())
+
+
+_CHOSEN: list[Any] = []
+
+
+def choose_providers(choice: Any) -> None:
+    """Record this command line's provider choice for the jobs it builds (`chosen_providers`)."""
+    _CHOSEN[:] = [choice]
+
+
+def chosen_providers() -> Any:
+    """The choice `choose_providers` recorded in this process, or None (the default order)."""
+    return _CHOSEN[0] if _CHOSEN else None
+
+
+def open_frontend(model: str | None, threads: int | None = None, providers: Any = None) -> Any:
+    """The ONNX frontend of `model`, or the bundled tiny model with a warning.
+
+    `providers`: a `runtime.providers.ProviderChoice`, `"tensorrt,cuda,cpu"`-style text or None
+    (the default order); `threads` is `cpu.threads` unless the choice sets it.
+    """
     from runtime.frontend import OnnxFrontend
 
     if model is None:
@@ -43,4 +67,4 @@ def open_frontend(model: str | None, threads: int | None = None) -> Any:
             file=sys.stderr,
         )
         model = str(DEFAULT_MODEL)
-    return OnnxFrontend(model, threads=threads)
+    return OnnxFrontend(model, providers=providers, threads=threads)

@@ -1,57 +1,69 @@
-"""onnxruntime sessions for an export folder: provider order, fallback warnings, contract checks.
+"""onnxruntime sessions for an export folder: provider plan, fallback messages, contract checks.
 
-Providers are tried in the caller's order with CPU always last, like RapidOCR's provider
-config. onnxruntime silently drops a provider it cannot load (no CUDA libraries, no GPU);
-we compare what the session really uses with what was asked and warn, naming the fix.
+Providers come from `runtime.providers` (the one table of per-provider options), tried in the
+caller's order with CPU always last, like RapidOCR's provider config. onnxruntime silently drops
+a provider it cannot start (no GPU, no CUDA/TensorRT libraries); we compare what each session
+really uses with what was asked and say, per provider, why it was skipped and how to fix it.
 Corrupt or mismatching graphs raise ModelError instead of onnxruntime tracebacks.
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import onnxruntime as ort
 
+from runtime.providers import (
+    BY_ORT_NAME,
+    CPU,
+    ProviderChoice,
+    ProviderPlan,
+    as_choice,
+    check_single_build,
+    engine_cache_root,
+    plan,
+    why_not_used,
+)
 from vista_edge.contract import GraphEntry, TensorSpec, sha256_file
 from vista_edge.errors import ModelError
 
-LOG = logging.getLogger(__name__)
+LOG = logging.getLogger("vista_edge.providers")
 
-CPU = "CPUExecutionProvider"
-PROVIDER_ALIASES = {
-    "cpu": CPU,
-    "cuda": "CUDAExecutionProvider",
-    "tensorrt": "TensorrtExecutionProvider",
-    "trt": "TensorrtExecutionProvider",
-}
-DEFAULT_PROVIDERS = ("TensorrtExecutionProvider", "CUDAExecutionProvider", CPU)
+__all__ = ["CPU", "create_session", "plan_providers", "report_providers", "resolve_providers", "session_options"]
+
 _ORT_DTYPES = {"tensor(float)": "float32", "tensor(float16)": "float16", "tensor(int64)": "int64"}
 
 
-def resolve_providers(requested: Sequence[str] | None = None) -> list[str]:
-    """Requested names (full ORT names or cpu/cuda/tensorrt) -> available ones, in order, CPU last.
+def plan_providers(
+    providers: ProviderChoice | str | Sequence[str] | None, cache_dir: Path, *, create_caches: bool = True
+) -> ProviderPlan:
+    """The plan for this onnxruntime build; cache folders of the providers it has are created."""
+    build = check_single_build()
+    result = plan(as_choice(providers), ort.get_available_providers(), cache_dir, build[0] if build else "onnxruntime")
+    if create_caches:
+        for folder in result.cache_dirs:
+            try:
+                folder.mkdir(parents=True, exist_ok=True)
+            except OSError as err:
+                raise ModelError(
+                    f"cannot create the engine cache folder {folder} ({err.strerror}); "
+                    "set a writable one with --provider-option tensorrt.cache_dir=DIR (or openvino.cache_dir=DIR)"
+                ) from None
+    return result
 
-    Unknown names are a ModelError; known but unavailable ones are skipped with a warning.
+
+def resolve_providers(requested: ProviderChoice | str | Sequence[str] | None = None) -> list[str]:
+    """Requested names (ORT names or tensorrt/cuda/openvino/cpu) -> the available ones in order, CPU last.
+
+    Unknown names are a ConfigError; known but unavailable ones are skipped with a warning.
     """
-    available = set(ort.get_available_providers())
-    names = []
-    for name in DEFAULT_PROVIDERS if requested is None else requested:
-        full = PROVIDER_ALIASES.get(name.lower(), name)
-        if not full.endswith("ExecutionProvider"):
-            raise ModelError(f"unknown execution provider {name!r}; use cpu, cuda, tensorrt or a full ORT name")
-        if full not in available:
-            if requested is not None:
-                LOG.warning(
-                    "%s is not available in this onnxruntime build; install onnxruntime-gpu for CUDA/TensorRT", full
-                )
-            continue
-        if full not in names:
-            names.append(full)
-    if CPU in names:
-        names.remove(CPU)
-    return [*names, CPU]
+    result = plan_providers(requested, engine_cache_root() / "unused", create_caches=False)
+    for skipped in result.skipped:
+        LOG.warning("%s skipped: %s", skipped.alias, skipped.reason)
+    return result.names
 
 
 def _check_io(kind: str, actual: Sequence, expected: Sequence[TensorSpec], path: Path) -> None:
@@ -61,32 +73,38 @@ def _check_io(kind: str, actual: Sequence, expected: Sequence[TensorSpec], path:
         raise ModelError(f"{path.name} {kind} {got} do not match the manifest {want}; re-export the model")
 
 
-def session_options(threads: int | None = None) -> ort.SessionOptions:
+def session_options(threads: int | None = None, config: Mapping[str, Any] | None = None) -> ort.SessionOptions:
     """Options every vista-edge session uses (the benchmark times exactly these).
 
     All graph optimisations (GELU/LayerNorm/MatMul+Add -> Gemm fusions, NCHWc conv layout)
     and sequential execution: the graphs are chains, parallel mode only adds scheduling.
     `threads` None lets onnxruntime use one thread per physical core. Flushing denormals
     (`session.set_denormal_as_zero`) and the onnxruntime.transformers fusions (SkipLayerNorm,
-    BiasGelu; com.microsoft ops) measured no gain beyond noise on this CPU.
+    BiasGelu; com.microsoft ops) measured no gain beyond noise on this CPU. `config` holds the
+    CPU rows of the options table: `intra_op_num_threads` and `session.*` config entries.
     """
     options = ort.SessionOptions()
     options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     if threads is not None:
         options.intra_op_num_threads = threads
+    for key, value in (config or {}).items():
+        if key == "intra_op_num_threads":
+            options.intra_op_num_threads = int(value)
+        else:
+            options.add_session_config_entry(key, str(value))
     return options
 
 
 def create_session(
     folder: Path,
     entry: GraphEntry,
-    providers: Sequence[str],
+    providers: ProviderPlan | Sequence[str],
     *,
     check_hash: bool = True,
     threads: int | None = None,
 ) -> ort.InferenceSession:
-    """Open one graph of an export folder and check it against its manifest entry."""
+    """Open one graph of an export folder with a provider plan (or plain ORT names), checked against its manifest."""
     path = folder / entry.file
     if not path.is_file():
         raise ModelError(f"{path} is missing; the export folder is incomplete, re-run vista-export")
@@ -94,16 +112,41 @@ def create_session(
         raise ModelError(
             f"{path} does not match the sha256 in manifest.json (corrupt or replaced); re-run vista-export"
         )
+    if isinstance(providers, ProviderPlan):
+        options = session_options(threads, providers.session_config)
+        provider_list: list[Any] = [(name, dict(opts)) if opts else name for name, opts in providers.providers]
+    else:
+        options, provider_list = session_options(threads), list(providers)
     try:
-        session = ort.InferenceSession(str(path), sess_options=session_options(threads), providers=list(providers))
+        session = ort.InferenceSession(str(path), sess_options=options, providers=provider_list)
     except Exception as err:  # onnxruntime raises its own untyped Fail/InvalidProtobuf errors
         first_line = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise ModelError(f"onnxruntime cannot load {path} ({first_line}); re-run vista-export") from None
-    used = session.get_providers()
-    if used and providers and used[0] != providers[0]:
-        LOG.warning(
-            "%s runs on %s, not %s: check the GPU driver and CUDA/cuDNN libraries", path.name, used[0], providers[0]
-        )
     _check_io("inputs", session.get_inputs(), entry.io.inputs, path)
     _check_io("outputs", session.get_outputs(), entry.io.outputs, path)
     return session
+
+
+def _alias(ort_name: str) -> str:
+    return BY_ORT_NAME[ort_name].alias if ort_name in BY_ORT_NAME else ort_name
+
+
+def report_providers(result: ProviderPlan, used: Mapping[str, Sequence[str]]) -> list[str]:
+    """Log which provider runs each graph (`used`: graph -> session.get_providers()) and why any was skipped.
+
+    Returns the warning lines (also logged). A provider that is in the build but that a session
+    did not take failed to start: onnxruntime has printed its own reason just before.
+    """
+    warnings = [f"{skipped.alias} skipped: {skipped.reason}" for skipped in result.skipped]
+    for name in result.names:
+        missing = [graph for graph, providers in used.items() if name not in providers]
+        if missing:
+            warnings.append(f"{_alias(name)} skipped for {', '.join(missing)}: {why_not_used(name)}")
+    for line in warnings:
+        LOG.warning("%s", line)
+    firsts = {graph: _alias(providers[0]) if providers else "?" for graph, providers in used.items()}
+    if len(set(firsts.values())) == 1:
+        LOG.info("providers: %s run on %s", ", ".join(firsts), next(iter(firsts.values())))
+    else:
+        LOG.info("providers: %s", ", ".join(f"{graph} on {alias}" for graph, alias in firsts.items()))
+    return warnings

@@ -1,4 +1,4 @@
-"""OnnxFrontend and its sessions: typed errors for broken folders and bad input, provider handling."""
+"""OnnxFrontend and its sessions: typed errors for broken folders and bad input, providers, I/O binding."""
 
 from __future__ import annotations
 
@@ -8,13 +8,15 @@ import shutil
 from pathlib import Path
 
 import numpy as np
+import onnxruntime as ort
 import pytest
 from conftest import TINY_MODEL
 
 from runtime.frontend import OnnxFrontend
-from runtime.sessions import CPU, resolve_providers
+from runtime.providers import ProviderPlan, engine_cache_root, why_not_used
+from runtime.sessions import CPU, plan_providers, report_providers, resolve_providers
 from vista_edge.contract import MANIFEST_NAME, sha256_file
-from vista_edge.errors import InputError, ModelError
+from vista_edge.errors import ConfigError, InputError, ModelError
 from vista_edge.frontend import EncodedView
 
 
@@ -87,11 +89,69 @@ def test_graph_that_does_not_match_the_manifest(model_copy: Path) -> None:
 def test_provider_resolution(caplog: pytest.LogCaptureFixture) -> None:
     assert resolve_providers(["cpu"]) == [CPU]
     assert resolve_providers(None)[-1] == CPU
-    with pytest.raises(ModelError, match="unknown execution provider 'gpu'"):
+    with pytest.raises(ConfigError, match="unknown execution provider 'gpu'"):
         resolve_providers(["gpu"])
-    import onnxruntime as ort
-
     if "CUDAExecutionProvider" not in ort.get_available_providers():
         with caplog.at_level(logging.WARNING):
             assert resolve_providers(["cuda", "cpu"]) == [CPU]
-        assert "CUDAExecutionProvider is not available" in caplog.text
+        assert "cuda skipped: not in this onnxruntime build" in caplog.text and "'.[gpu]'" in caplog.text
+
+
+@pytest.mark.skipif("TensorrtExecutionProvider" in ort.get_available_providers(), reason="needs a build without it")
+def test_unavailable_provider_is_skipped_with_its_reason_and_cpu_runs(caplog: pytest.LogCaptureFixture) -> None:
+    with caplog.at_level(logging.INFO, logger="vista_edge.providers"):
+        frontend = OnnxFrontend(TINY_MODEL, providers="tensorrt,cpu", provider_options=["tensorrt.fp16=false"])
+    assert frontend.providers == [CPU]
+    assert frontend.used_providers == {role: [CPU] for role in ("encoder", "decoder", "point_head")}
+    assert any("tensorrt skipped: not in this onnxruntime build" in line for line in frontend.provider_warnings)
+    assert "tensorrt skipped" in caplog.text and "providers: encoder, decoder, point_head run on cpu" in caplog.text
+
+
+def test_cpu_options_reach_the_sessions() -> None:
+    frontend = OnnxFrontend(TINY_MODEL, providers="cpu", provider_options=["cpu.threads=1", "cpu.spinning=false"])
+    options = frontend._sessions["decoder"].get_session_options()
+    assert options.intra_op_num_threads == 1
+    assert options.get_session_config_entry("session.intra_op.allow_spinning") == "0"
+    assert (
+        OnnxFrontend(TINY_MODEL, providers="cpu", threads=2)
+        ._sessions["encoder"]
+        .get_session_options()
+        .intra_op_num_threads
+        == 2
+    )
+
+
+def test_a_provider_that_does_not_start_is_named(caplog: pytest.LogCaptureFixture) -> None:
+    plan = ProviderPlan((("CUDAExecutionProvider", {}), (CPU, {})), {})
+    with caplog.at_level(logging.INFO, logger="vista_edge.providers"):
+        warnings = report_providers(plan, {"encoder": [CPU], "decoder": ["CUDAExecutionProvider", CPU]})
+    assert warnings == [f"cuda skipped for encoder: {why_not_used('CUDAExecutionProvider')}"]
+    assert "CUDA could not start" in warnings[0]
+    assert "providers: encoder on cpu, decoder on cuda" in caplog.text
+
+
+def test_engine_cache_folders_are_created_per_model(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(ort, "get_available_providers", lambda: ["TensorrtExecutionProvider", CPU])
+    plan = plan_providers("tensorrt", tmp_path / "engines" / "abc")
+    assert plan.cache_dirs == (tmp_path / "engines" / "abc" / "tensorrt",) and plan.cache_dirs[0].is_dir()
+    (tmp_path / "file").write_text("")
+    with pytest.raises(ModelError, match=r"cannot create the engine cache folder .* tensorrt\.cache_dir=DIR"):
+        plan_providers("tensorrt", tmp_path / "file" / "abc")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert engine_cache_root() == tmp_path / "xdg" / "vista-edge" / "engines"
+
+
+def test_io_binding_matches_plain_runs_bit_for_bit(frontend: OnnxFrontend) -> None:
+    plain = OnnxFrontend(TINY_MODEL, providers="cpu", io_binding=False)
+    rng = np.random.default_rng(7)
+    view_i = frontend.encode(rng.integers(0, 256, (224, 224, 3), dtype=np.uint8))
+    view_j = frontend.encode(rng.integers(0, 256, (224, 224, 3), dtype=np.uint8))
+    bound, reference = frontend.associate(view_i, view_j), plain.associate(view_i, view_j)
+    for name in ("pose_ij", "pose_ji", "pts3d_i", "conf_i", "pts3d_j", "conf_j"):
+        np.testing.assert_array_equal(getattr(bound, name), getattr(reference, name))
+    assert (bound.conf_ij, bound.conf_ji) == (reference.conf_ij, reference.conf_ji)
+    assert frontend.hidden_device == ("cpu", 0)
+    outputs = frontend._decode_bound({"tokens_i": view_i.tokens, "tokens_j": view_j.tokens})
+    hidden = outputs[3]
+    assert isinstance(hidden, ort.OrtValue) and hidden.device_name() == "cpu"  # never copied into NumPy
+    assert isinstance(outputs[0], np.ndarray)

@@ -11,10 +11,11 @@ from __future__ import annotations
 import importlib
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from runtime.inputs import chosen_providers
 from runtime.live.keyframes import SlamBackend
 from vista_edge.errors import ConfigError
 
@@ -96,6 +97,8 @@ class SlamJob:
     config: str | None = None
     frontend_factory: str | Callable[[], Any] | None = None
     shared: tuple[str, ...] = ()  # sys.path entries the factory's module needs (benchmarks, tests)
+    # a runtime.providers.ProviderChoice; by default the one this command line chose (--providers)
+    providers: Any = field(default_factory=chosen_providers)
 
     def build(self) -> ShedLoad:
         import sys
@@ -110,7 +113,7 @@ class SlamJob:
         else:
             from runtime.inputs import open_frontend
 
-            frontend = open_frontend(self.model, threads=keyframe_threads())
+            frontend = open_frontend(self.model, threads=keyframe_threads(), providers=self.providers)
         slam = Slam(
             frontend, live_config(self.config), live=True, background_pgo=True, stream_pgo_every=STREAM_PGO_EVERY
         )
