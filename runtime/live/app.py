@@ -1,13 +1,22 @@
 """`vista-edge --camera … --mavlink …`: the live loop from a camera (or a paced recording) to the links.
 
 A thin app that wires stages: check the options, start the keyframe process (spawned; it
-loads the model), open the source (a missing camera fails at once), the sinks and the pose log,
-wait for the model and the flight controller's ATTITUDE, then run the frame loop until the input
-ends, `--duration` passes, or SIGINT/SIGTERM/SIGHUP arrives. Whatever stopped it, the keyframe
-process finishes its pipeline (full PGO; a second signal skips it) and writes the pipeline's
-output folder, and the loop closes `live_poses.tum`/`.csv` (appended as they went) and writes
-`live_summary.json`. Then the measured capture-to-send latency is printed for VISO_DELAY_MS /
-EKF2_EV_DELAY.
+loads the model), open the source (a missing camera fails at once), the sinks, wait for the
+model and the flight controller's ATTITUDE, then run the frame loop until the input ends,
+`--duration` passes, or SIGINT/SIGTERM/SIGHUP arrives. Then, in this order, so that what is
+small and precious reaches the disk first: `live_poses.tum`/`.csv` (appended as they went) are
+closed, `live_summary.json` is written, the keyframe process finishes its pipeline (full PGO;
+a second signal skips or abandons it) and writes the pipeline's output folder, and
+`live_summary.json` is written again with the keyframe side's result. The measured
+capture-to-send latency is printed for VISO_DELAY_MS / EKF2_EV_DELAY.
+
+Stops take the same path as a recorded run (`vista_edge.stop`, deferred mode): a signal is
+recorded and the loop stops at the next frame (a watcher ends a source that waits for a frame),
+the exit code is 130 after SIGINT and 0 after SIGTERM or SIGHUP. Phases (start, model, frames,
+final-pgo, write, done) are announced for the fault harness (`vista_edge.phases`); the
+keyframe process's final-pgo and write phases are announced here when it reaches them. A
+write that fails (disk full) is one error line naming the files, after everything that could
+be written was written.
 
 Python callers: `run_live(options_namespace, frontend_factory=callable)` runs the same loop with
 any `vista_edge.frontend.Frontend`; the callable is pickled to the keyframe process and called
@@ -18,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import signal
 import sys
 import threading
 import time
@@ -35,11 +43,14 @@ from runtime.live.scale import MetricScale
 from runtime.live.summary import evaluate_stream, live_summary, write_live_summary
 from runtime.live.worker import KeyframeProcess
 from runtime.outputs.sample import close_all
-from vista_edge.entry import EXIT_INTERRUPTED
+from vista_edge.errors import OutputError
+from vista_edge.phases import announce
+from vista_edge.staging import remove_stale_staging
+from vista_edge.stop import StopSignals, stop_signals
 
 PROGRAM = "vista-edge"
 ATTITUDE_POLL_S = 0.05
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+STOP_POLL_S = 0.05
 
 
 def open_live_source(options: LiveOptions, args: argparse.Namespace) -> Any:
@@ -82,44 +93,38 @@ def open_sinks(options: LiveOptions) -> tuple[list[Any], Any]:
     return sinks, mavlink
 
 
-def wait_for_attitude(mavlink: Any, wait_s: float, stop: threading.Event) -> None:
+def wait_for_attitude(mavlink: Any, wait_s: float, stopped: Callable[[], bool]) -> None:
     """Give the flight controller `wait_s` to send ATTITUDE, which levels the start frame."""
     deadline = time.monotonic() + wait_s
-    while mavlink.state.attitude is None and time.monotonic() < deadline and not stop.is_set():
+    while mavlink.state.attitude is None and time.monotonic() < deadline and not stopped():
         time.sleep(ATTITUDE_POLL_S)
 
 
-class StopFlag:
-    """SIGINT/SIGTERM/SIGHUP set an event instead of raising mid-frame; a second one calls `on_second`."""
+def close_on_stop(source: Any, signals: StopSignals, done: threading.Event) -> threading.Thread:
+    """A thread that closes `source` when a stop is requested: a camera that sends no frame (unplugged,
+    reconnecting) must not keep the loop from stopping."""
 
-    def __init__(self) -> None:
-        self.event = threading.Event()
-        self.signal_name: str | None = None
-        self.on_second: Callable[[], None] | None = None
-        self._previous: dict[int, Any] = {}
+    def watch() -> None:
+        while not done.wait(STOP_POLL_S):
+            if signals.requested:
+                source.close()
+                return
 
-    def __enter__(self) -> StopFlag:
-        if threading.current_thread() is threading.main_thread():
-            for number in STOP_SIGNALS:
-                self._previous[number] = signal.signal(number, self._handle)
-        return self
-
-    def _handle(self, number: int, _frame: Any) -> None:
-        if self.event.is_set() and self.on_second is not None:
-            self.on_second()
-        self.signal_name = self.signal_name or signal.Signals(number).name
-        self.event.set()
-
-    def __exit__(self, *exc: object) -> None:
-        for number, handler in self._previous.items():
-            signal.signal(number, handler)
+    thread = threading.Thread(target=watch, name="live-stop-watch", daemon=True)
+    thread.start()
+    return thread
 
 
-def run_frames(loop: LiveLoop, source: Any, stop: threading.Event, duration_s: float | None) -> None:
+def run_frames(loop: LiveLoop, source: Any, signals: StopSignals, duration_s: float | None) -> None:
+    """Step every frame until the source ends, `duration_s` passes or a stop is requested."""
     end = None if duration_s is None else time.monotonic() + duration_s
+    if signals.requested:
+        return
     for frame in source:
         loop.step(frame)
-        if stop.is_set() or (end is not None and time.monotonic() >= end):
+        if loop.stats.frames == 1:
+            announce(PROGRAM, "frames")
+        if signals.requested or (end is not None and time.monotonic() >= end):
             return
 
 
@@ -154,55 +159,78 @@ def make_job(args: argparse.Namespace, frontend_factory: Any) -> SlamJob:
 
 def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str | None = None) -> int:
     """Run the live loop; 0, or 130 after SIGINT (SIGTERM / SIGHUP are normal stops); outputs are always written."""
+    signals = stop_signals()
     options = live_options(args)
     mounting = parse_mounting(options.mount, options.lever_arm)
     output = Path(args.output)
-    with StopFlag() as stop:
-        # Start the keyframe process first: it loads the model meanwhile; a missing camera below
-        # still fails at once (and ends it).
-        worker = KeyframeProcess(make_job(args, frontend_factory))
-        stop.on_second = worker.shorten
-        source = pose_log = None
-        sinks: list[Any] = []
-        finished = None
-        try:
-            source = open_live_source(options, args)
-            sinks, mavlink = open_sinks(options)
-            pose_log = PoseLog(output)
-            # Without a scale source, SLAM units (allowed for non-FC consumers or with --allow-unscaled).
-            fixed = options.scale if options.scale is not None else (None if options.has_scale_source else 1.0)
-            loop = LiveLoop(
-                worker,
-                sinks,
-                mounting,
-                MetricScale(fixed=fixed),
-                fc_state=(lambda: mavlink.state) if mavlink is not None else None,
-                rangefinder_scale=options.rangefinder_scale,
-                pose_log=pose_log,
-            )
-            worker.wait_ready(stop.event)  # the model loads before the camera starts: no stale first frames
-            if mavlink is not None:
-                wait_for_attitude(mavlink, options.level_wait_s, stop.event)
-            start = time.perf_counter()
-            run_frames(loop, source, stop.event, options.duration_s)
-            wall = time.perf_counter() - start
-            source.close()
-            summary = live_summary(loop, source, wall, stop.signal_name, worker)
-            info = {"wall_seconds": wall, "interrupted": stop.signal_name is not None, "live": summary}
-            finished = worker.stop(info)
-        finally:
-            if source is not None:
-                source.close()
-            if finished is None:
-                worker.abort()  # an error already propagates: no full PGO, no pipeline files
-            close_all(sinks)
-            if pose_log is not None:
-                pose_log.close()
-        summary["keyframe_process"] = finished
-        summary["links"] = {link_label(sink): dataclasses.asdict(sink.latency.summary()) for sink in sinks}
+    # Start the keyframe process first: it loads the model meanwhile; a missing camera below
+    # still fails at once (and ends it).
+    worker = KeyframeProcess(make_job(args, frontend_factory))
+    announce(PROGRAM, "model")
+    source = pose_log = None
+    sinks: list[Any] = []
+    finished = None
+    watching = threading.Event()
+    try:
+        source = open_live_source(options, args)
+        sinks, mavlink = open_sinks(options)
+        worker.wait_ready(lambda: signals.requested)  # the model loads before the camera starts
+        pose_log = PoseLog(output)
+        # Without a scale source, SLAM units (allowed for non-FC consumers or with --allow-unscaled).
+        fixed = options.scale if options.scale is not None else (None if options.has_scale_source else 1.0)
+        loop = LiveLoop(
+            worker,
+            sinks,
+            mounting,
+            MetricScale(fixed=fixed),
+            fc_state=(lambda: mavlink.state) if mavlink is not None else None,
+            rangefinder_scale=options.rangefinder_scale,
+            pose_log=pose_log,
+        )
+        if mavlink is not None:
+            wait_for_attitude(mavlink, options.level_wait_s, lambda: signals.requested)
+        close_on_stop(source, signals, watching)
+        start = time.perf_counter()
+        run_frames(loop, source, signals, options.duration_s)
+        wall = time.perf_counter() - start
+        watching.set()
+        source.close()
+        if signals.requested:
+            print(f"{PROGRAM}: {signals.first}: stopping, writing what was computed so far", file=sys.stderr)
+        pose_log.close()  # the live poses reach the disk before the pipeline's large files
+        summary = live_summary(loop, source, wall, signals.first, worker)
+        info = {"wall_seconds": wall, "interrupted": signals.first is not None, "live": dict(summary)}
+        summary.update(keyframe_process=None, final_pgo_abandoned=None, pipeline_write_error=None)
+        summary["links"] = link_summaries(sinks)
         summary["pose_log_error"] = pose_log.error
-        summary["accuracy"] = evaluate_stream(args, output)
-        write_live_summary(summary, output)
+        summary["accuracy"] = None
+        early_error = try_write_summary(summary, output)  # kept if the disk is full after the pipeline
+        finished = worker.stop(
+            info,
+            on_phase=lambda name: announce(PROGRAM, name),
+            shorten_when=lambda: len(signals.received) >= 2,
+        )
+    finally:
+        watching.set()
+        if source is not None:
+            source.close()
+        if finished is None:
+            worker.abort()  # an error already propagates: no full PGO, no pipeline files
+        remove_stale_staging(output)  # what a killed keyframe process left beside the folder
+        close_all(sinks)
+        if pose_log is not None:
+            pose_log.close()
+    if finished["final_pgo_abandoned"]:
+        print(f"{PROGRAM}: second stop: final PGO abandoned, writing the poses from before it", file=sys.stderr)
+    summary["keyframe_process"] = finished
+    summary["final_pgo_abandoned"] = finished["final_pgo_abandoned"]
+    summary["pipeline_write_error"] = finished["write_error"]
+    summary["links"] = link_summaries(sinks)
+    summary["accuracy"] = evaluate_stream(args, output)
+    summary_error = try_write_summary(summary, output)
+    if summary_error is not None and early_error is None:
+        summary_error += " (the one written before the pipeline files is kept)"
+    announce(PROGRAM, "done")
     print(
         f"{PROGRAM}: {summary['tracked']} of {summary['frames']} frames tracked ({summary['lost']} lost), "
         f"{summary['tracked_pose_rate_hz']:.1f} Hz tracked, {finished['keyframes']} keyframes, reset_counter "
@@ -210,4 +238,26 @@ def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str
         file=sys.stderr,
     )
     print_latency(sinks)
-    return EXIT_INTERRUPTED if stop.signal_name == "SIGINT" else 0
+    failures = [text for text in (pose_log_failure(pose_log), finished["write_error"], summary_error) if text]
+    if failures:
+        raise OutputError("; ".join(failures))
+    return signals.exit_code
+
+
+def link_summaries(sinks: list[Any]) -> dict:
+    return {link_label(sink): dataclasses.asdict(sink.latency.summary()) for sink in sinks}
+
+
+def try_write_summary(summary: dict, output: Path) -> str | None:
+    """Write `live_summary.json`; the error text instead of raising (the run still has files to write)."""
+    try:
+        write_live_summary(summary, output)
+    except OutputError as err:
+        return str(err)
+    return None
+
+
+def pose_log_failure(pose_log: PoseLog) -> str | None:
+    if pose_log.error is None:
+        return None
+    return f"{pose_log.error}: {pose_log.lines_missing} pose lines missing, the files hold whole lines up to then"

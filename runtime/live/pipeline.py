@@ -9,7 +9,6 @@ callable) replaces the ONNX frontend with any object following `vista_edge.front
 from __future__ import annotations
 
 import importlib
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -119,18 +118,44 @@ class SlamJob:
         )
         return ShedLoad(SlamBackend(slam))
 
-    def finish(self, backend: ShedLoad, info: dict, shorten: threading.Event) -> dict:
-        """Full PGO (skipped after a second stop request), then the pipeline's output folder."""
+    def finish(self, backend: ShedLoad, info: dict, control: Any) -> dict:
+        """Full PGO (skipped or abandoned after a second stop request), then the pipeline's output folder.
+
+        `control` is the keyframe process's `FinishControl`. A write that fails (disk full) is
+        returned, not raised: the parent still writes its live files and reports it in one line.
+        """
         from runtime.run_summary import run_summary
+        from vista_edge.errors import OutputError
         from vista_edge.outputs import collect_results, write_output_folder
+        from vista_edge.stop import Abandoned
 
         slam = backend.slam
-        if shorten.is_set():
-            slam.pgo.close()
-        else:
-            backend.finish()
+        control.phase("final-pgo")
+        abandoned = False
+        try:
+            with control.abandonable():
+                backend.finish()
+        except Abandoned:
+            abandoned = True  # the poses from before it; its worker thread is left to the process exit
+        control.phase("write")
         stats = slam.stats()
         summary = run_summary(slam, info["wall_seconds"], info["interrupted"], False, self.model)
+        summary["stopped_by"] = info["live"]["stopped_by"]
+        summary["final_pgo_abandoned"] = abandoned
         summary["live"] = info["live"]
-        write_output_folder(collect_results(slam, [], summary), self.output)
-        return {"keyframes": stats.keyframes, "passes_shed": stats.passes_shed, "pgo_runs": stats.pgo_runs}
+        write_error = None
+        try:
+            write_output_folder(collect_results(slam, [], summary), self.output)
+        except OutputError as err:
+            write_error = str(err)
+        finally:
+            spill = getattr(slam, "spill", None)
+            if spill is not None:
+                spill.close()  # the retired keyframes' files: no longer needed once written
+        return {
+            "keyframes": stats.keyframes,
+            "passes_shed": stats.passes_shed,
+            "pgo_runs": stats.pgo_runs,
+            "final_pgo_abandoned": abandoned,
+            "write_error": write_error,
+        }

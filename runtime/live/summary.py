@@ -5,17 +5,28 @@ capture-to-send latency is that of tracked poses. The anchor latency is the time
 keyframe process taking a frame to the tracker leading with its keyframe. When the replayed
 recording has ground truth (`groundtruth.txt` of a TUM folder), the ATE of the tracked stream
 and of the keyframe trajectory are reported side by side (Sim(3)-aligned).
+
+The file is strict JSON (no NaN: a number that does not exist, e.g. a latency with no pose
+sent, is null) and replaced in one rename, so a reader, a stop or a full disk sees the previous
+version or the new one, never half of one.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from runtime.live.loop import LiveLoop
 from vista_edge import json_safe
 from vista_edge.errors import OutputError, VistaEdgeError
+from vista_edge.output_folder import describe_os_error
+
+SUMMARY_NAME = "live_summary.json"
 
 
 def live_summary(loop: LiveLoop, source: Any, wall_s: float, stopped_by: str | None, worker: Any) -> dict:
@@ -74,10 +85,29 @@ def evaluate_stream(args: argparse.Namespace, output: Path) -> dict | None:
     return result
 
 
+def plain(value: Any) -> Any:
+    """`value` with NumPy scalars and arrays (also inside dicts, lists, tuples) as Python numbers and lists."""
+    if isinstance(value, np.generic | np.ndarray):
+        return value.tolist()
+    if isinstance(value, dict):
+        return {str(key): plain(item) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [plain(item) for item in value]
+    return value
+
+
 def write_live_summary(summary: dict, folder: Path) -> None:
+    """Write `live_summary.json` (strict JSON) in one rename; OutputError naming it when that fails."""
+    target = folder / SUMMARY_NAME
+    temporary = folder / f".{SUMMARY_NAME}.tmp"
+    text = json_safe.dumps(plain(summary))
     try:
-        (folder / "live_summary.json").write_text(json_safe.dumps(summary), encoding="utf-8")
+        with open(temporary, "w", encoding="utf-8") as handle:
+            handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(temporary, target)
     except OSError as err:
-        raise OutputError(
-            f"cannot write live_summary.json to {folder} ({err.strerror}): choose a writable -o DIR"
-        ) from None
+        with contextlib.suppress(OSError):
+            temporary.unlink()
+        raise OutputError(f"could not write {SUMMARY_NAME} in {folder} ({describe_os_error(err)})") from None

@@ -13,9 +13,15 @@ works in priority order:
 
 The child asks for a frame (`WANT`) only when it is about to take one, and the parent's
 sender thread answers with the newest frame it has: no frame queue builds up anywhere.
-The child ignores SIGINT/SIGTERM (a Ctrl-C reaches the whole process group): the parent stops
-it with a message so that it can finish and write its results, and it exits by itself if the
-parent disappears. Every wait on it is bounded.
+
+Stopping: the child ignores SIGINT, SIGTERM and SIGHUP from its first instruction (it is
+started with them blocked, so a Ctrl-C to the whole process group during its start-up cannot
+kill it either) and SIGXFSZ (a file-size limit fails a write instead of killing it). The parent
+stops it with a message; the child's final work (`KeyframeJob.finish`) reports each phase
+(`final-pgo`, `write`) and waits for the parent's go-ahead, so the parent announces the phases
+(`vista_edge.phases`) and a fault harness can stop the run inside each one. A `SHORTEN` message
+(a second stop signal) skips the final PGO, or abandons it if it is running. The child exits
+by itself within a second if the parent disappears (kill -9). Every wait on it is bounded.
 """
 
 from __future__ import annotations
@@ -25,16 +31,20 @@ import multiprocessing
 import os
 import pickle
 import signal
+import sys
 import threading
 import time
 import traceback
+from collections.abc import Callable, Iterator
 from typing import Any, Protocol
 
 from runtime.live.keyframes import MapSnapshot
 from runtime.sources.base import Frame
 from vista_edge.errors import VistaEdgeError
+from vista_edge.phases import HOLD_MAX_S
+from vista_edge.stop import STOP_SIGNALS, Abandoned
 
-FRAME, STOP, SHORTEN, URGENT, WANT, READY, UPDATE, ERROR, FINISHED = (
+FRAME, STOP, SHORTEN, URGENT, WANT, READY, UPDATE, ERROR, FINISHED, PHASE, GO = (
     "frame",
     "stop",
     "shorten",
@@ -44,18 +54,38 @@ FRAME, STOP, SHORTEN, URGENT, WANT, READY, UPDATE, ERROR, FINISHED = (
     "update",
     "error",
     "finished",
+    "phase",
+    "go",
 )
 PARENT_CHECK_S = 1.0
 START_TIMEOUT_S = 300.0  # loading a full-size model on a slow robot
 FINISH_TIMEOUT_S = 600.0  # the final PGO and write of a long flight
+PHASE_WAIT_S = HOLD_MAX_S + 30.0  # the parent may hold a phase for the fault harness
+ABANDON_SIGNAL = signal.SIGUSR1  # the inbox thread interrupts the child's main thread with it
+POLL_S = 0.05
+
+
+class FinishControl(Protocol):
+    """What a job's final work sees of the parent (`_Inbox` in the child)."""
+
+    @property
+    def shortened(self) -> bool: ...
+
+    def phase(self, name: str) -> None: ...
+
+    def abandonable(self) -> contextlib.AbstractContextManager[None]: ...
 
 
 class KeyframeJob(Protocol):
-    """What runs in the child: `build()` the pipeline, `finish(backend, info, shorten)` at the end."""
+    """What runs in the child: `build()` the pipeline, `finish(backend, info, control)` at the end.
+
+    `finish` calls `control.phase(name)` at each of its phases and runs what a second stop may
+    cut short inside `control.abandonable()`, which raises `vista_edge.stop.Abandoned` then.
+    """
 
     def build(self) -> Any: ...
 
-    def finish(self, backend: Any, info: Any, shorten: threading.Event) -> Any: ...
+    def finish(self, backend: Any, info: Any, control: FinishControl) -> Any: ...
 
 
 class _Inbox:
@@ -67,8 +97,12 @@ class _Inbox:
         self.stop_info: Any = None
         self.stopping = threading.Event()
         self.shorten = threading.Event()
+        self._go = threading.Event()
+        self._abandonable = False  # read by the signal handler, in the main thread
+        self._main = threading.main_thread().ident
         self._frame: Frame | None = None
         self._arrived = threading.Condition()
+        signal.signal(ABANDON_SIGNAL, self._abandon)
         threading.Thread(target=self._read, name="keyframe-inbox", daemon=True).start()
 
     def _read(self) -> None:
@@ -87,6 +121,10 @@ class _Inbox:
                     self.stopping.set()
                 elif kind == SHORTEN:
                     self.shorten.set()
+                    if self._abandonable and self._main is not None:
+                        signal.pthread_kill(self._main, ABANDON_SIGNAL)
+                elif kind == GO:
+                    self._go.set()
                 self._arrived.notify_all()
 
     def want_frame(self) -> Frame | None:
@@ -98,6 +136,64 @@ class _Inbox:
             frame, self._frame = self._frame, None
         return frame
 
+    # -- FinishControl ----------------------------------------------------------------------
+
+    @property
+    def shortened(self) -> bool:
+        return self.shorten.is_set()
+
+    def phase(self, name: str) -> None:
+        """Tell the parent that phase `name` starts and wait for its go-ahead (it may hold there)."""
+        self._go.clear()
+        self.conn.send((PHASE, name))
+        self._go.wait(PHASE_WAIT_S)
+
+    @contextlib.contextmanager
+    def abandonable(self) -> Iterator[None]:
+        """A `SHORTEN` before or inside this block raises `Abandoned` (at once, or at the next bytecode)."""
+        self._abandonable = True
+        try:
+            if self.shorten.is_set():
+                raise Abandoned("shorten")
+            yield
+        finally:
+            self._abandonable = False
+
+    def _abandon(self, _number: int, _frame: Any) -> None:
+        if self._abandonable:  # a late signal, after the block, changes nothing
+            self._abandonable = False
+            raise Abandoned("shorten")
+
+
+def _ignore_stops() -> None:
+    """The child's first step: stop signals and SIGXFSZ ignored, then unblocked (see the module docstring)."""
+    for number in (*STOP_SIGNALS, signal.SIGXFSZ):
+        signal.signal(number, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+
+
+@contextlib.contextmanager
+def _stops_blocked() -> Iterator[None]:
+    """Block the stop signals in this thread while a child starts: it inherits the mask, this
+    process gets the signals (held pending, none lost) once the block ends."""
+    from multiprocessing import resource_tracker
+
+    resource_tracker.ensure_running()  # started later it would unblock SIGINT/SIGTERM for the spawn
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+def _stop_resource_tracker() -> None:
+    """End multiprocessing's resource tracker (spawn starts one) with the keyframe process, not
+    some moments after this process: no process of the run outlives it."""
+    from multiprocessing import resource_tracker
+
+    with contextlib.suppress(AttributeError, OSError, ChildProcessError):
+        resource_tracker._resource_tracker._stop()
+
 
 def _watch_parent(parent: int) -> None:
     """Exit when the parent dies without a word (SIGKILL): a spawned child is not killed with it."""
@@ -108,8 +204,7 @@ def _watch_parent(parent: int) -> None:
 
 
 def _child_main(conn: Any, job: KeyframeJob, parent: int) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    _ignore_stops()
     threading.Thread(target=_watch_parent, args=(parent,), name="keyframe-parent", daemon=True).start()
     try:
         backend = job.build()
@@ -123,7 +218,7 @@ def _child_main(conn: Any, job: KeyframeJob, parent: int) -> None:
                 snapshot = backend.run_deferred()
             if snapshot is not None:
                 conn.send((UPDATE, snapshot))
-        conn.send((FINISHED, job.finish(backend, inbox.stop_info, inbox.shorten)))
+        conn.send((FINISHED, job.finish(backend, inbox.stop_info, inbox)))
     except Exception as err:  # handed to the parent, which owns error reporting
         if not isinstance(err, VistaEdgeError):
             traceback.print_exc()  # a bug: keep its traceback
@@ -131,6 +226,11 @@ def _child_main(conn: Any, job: KeyframeJob, parent: int) -> None:
             conn.send((ERROR, err))
         except (pickle.PicklingError, TypeError, AttributeError):
             conn.send((ERROR, RuntimeError(f"keyframe process failed: {err!r}")))
+    # An abandoned PGO may still run in its worker thread: nobody needs it, do not wait for it.
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError):
+            stream.flush()
+    os._exit(0)
 
 
 class KeyframeProcess:
@@ -142,7 +242,8 @@ class KeyframeProcess:
         self._process = context.Process(
             target=_child_main, args=(child_conn, job, os.getpid()), name="vista-keyframes", daemon=True
         )
-        self._process.start()
+        with _stops_blocked():
+            self._process.start()
         child_conn.close()
         self.offered = 0
         self.sent = 0
@@ -151,6 +252,8 @@ class KeyframeProcess:
         self._urgent_sent = False
         self._pending: Frame | None = None
         self._updates: list[MapSnapshot] = []
+        self._phases: list[str] = []
+        self._shortened = False
         self._error: BaseException | None = None
         self._finished: Any = None
         self._done = threading.Event()
@@ -188,11 +291,13 @@ class KeyframeProcess:
                     self._wanted = True
                 elif kind == READY:
                     self._ready.set()
-                self._wake.notify()
+                elif kind == PHASE:
+                    self._phases.append(payload)
+                self._wake.notify_all()
         self._ready.set()
         self._done.set()
         with self._lock:
-            self._wake.notify()
+            self._wake.notify_all()
 
     def _send_loop(self) -> None:
         """Pickling and piping a frame (~1 ms for 640x480) happens here, never in the frame loop."""
@@ -222,10 +327,14 @@ class KeyframeProcess:
             except (BrokenPipeError, OSError):
                 return  # the child is gone; the reader reports it
 
-    def wait_ready(self, stop: threading.Event) -> None:
-        """Block until the child has built its pipeline (model loaded), it failed, or `stop` is set."""
+    @property
+    def pid(self) -> int | None:
+        return self._process.pid
+
+    def wait_ready(self, stopped: Callable[[], bool]) -> None:
+        """Block until the child has built its pipeline (model loaded), it failed, or `stopped()`."""
         deadline = time.monotonic() + START_TIMEOUT_S
-        while not (self._ready.wait(0.1) or stop.is_set()):
+        while not (self._ready.wait(0.1) or stopped()):
             if time.monotonic() > deadline:
                 raise RuntimeError(f"the keyframe process did not start within {START_TIMEOUT_S:.0f} s")
         self.poll()  # raises the child's error, if that is why it stopped
@@ -248,23 +357,51 @@ class KeyframeProcess:
         return updates
 
     def shorten(self) -> None:
-        """A second stop request: the child skips what it can of its final work (files stay complete)."""
+        """A second stop request: the child skips (or abandons) its final PGO; files stay complete."""
+        if self._shortened:
+            return
+        self._shortened = True
         with contextlib.suppress(BrokenPipeError, OSError):
             self._send((SHORTEN, None))
 
-    def stop(self, info: Any = None, timeout_s: float = FINISH_TIMEOUT_S) -> Any:
-        """Let the child finish its unit, run its job's `finish` there, and return the result."""
+    def stop(
+        self,
+        info: Any = None,
+        *,
+        on_phase: Callable[[str], None] | None = None,
+        shorten_when: Callable[[], bool] | None = None,
+        timeout_s: float = FINISH_TIMEOUT_S,
+    ) -> Any:
+        """Let the child finish its unit, run its job's `finish` there, and return the result.
+
+        Each phase the child reports goes to `on_phase` (which may hold) before the child may go
+        on; once `shorten_when()` is true the child is told to cut its final work short.
+        """
         with self._lock:
             self._pending = None
             failed = self._error
         if failed is None and self._process.is_alive():
             with contextlib.suppress(BrokenPipeError, OSError):
                 self._send((STOP, info))
-            self._done.wait(timeout_s)
+            deadline = time.monotonic() + timeout_s
+            while not self._done.is_set() and time.monotonic() < deadline:
+                if shorten_when is not None and shorten_when():
+                    self.shorten()
+                with self._lock:
+                    self._wake.wait_for(lambda: bool(self._phases) or self._done.is_set(), timeout=POLL_S)
+                    phases, self._phases = self._phases, []
+                for name in phases:
+                    if on_phase is not None:
+                        on_phase(name)
+                    if shorten_when is not None and shorten_when():
+                        self.shorten()  # before the go-ahead: the child sees it when it goes on
+                    with contextlib.suppress(BrokenPipeError, OSError):
+                        self._send((GO, None))
         self._process.join(timeout=5.0)
         if self._process.is_alive():
             self._process.kill()  # it ignores SIGTERM (see the module docstring)
             self._process.join(timeout=5.0)
+        _stop_resource_tracker()
         with self._lock:
             if self._error is not None:
                 error, self._error = self._error, None
@@ -277,3 +414,4 @@ class KeyframeProcess:
         """End the child now, without its finish step (the run failed); SIGKILL, as it ignores SIGTERM."""
         self._process.kill()
         self._process.join(timeout=5.0)
+        _stop_resource_tracker()
