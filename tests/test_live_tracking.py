@@ -10,6 +10,9 @@ from runtime.live.tracking import FrameTracker, KeyframeAnchor, transform_pose
 from vista_edge.geometry import so3
 from vista_edge.preprocess import crop_resize, grey
 
+# Every test here reads the full 600-frame loop2 render: ~2 min on a cold scene cache, so not in the quick run.
+pytestmark = pytest.mark.slow
+
 FRAME_NS = 33_333_333
 
 
