@@ -27,6 +27,7 @@ examples:
   vista-export frontend_sta_weights.pth -o model_int8 --precision int8     # CPU robots
   vista-export frontend_sta_weights.pth -o model_fp16 --precision fp16     # GPU robots
   vista-export --tiny -o models/tiny --overwrite                          # tiny seeded test model
+  vista-export ckpt.pth -o model_int8 --precision int8 --calibration-images frames/   # int8 fitted to your camera
 
 An existing export in the -o folder is replaced only with --overwrite, and only once the new
 export is complete and verified.
@@ -50,6 +51,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-o", "--output", type=Path, help="export folder (default: vista-model-PRECISION)")
     parser.add_argument(
         "--precision", choices=PRECISIONS, default="fp32", help="fp32 (default), fp16 (GPU) or int8 (CPU)"
+    )
+    parser.add_argument(
+        "--calibration-images",
+        type=Path,
+        metavar="DIR|VIDEO",
+        help="int8 only: calibrate on your own frames (a folder of images or a video; up to 32 evenly spaced "
+        "frames, consecutive ones paired) and report int8's error on them",
     )
     parser.add_argument(
         "--verify",
@@ -100,9 +108,18 @@ def run(args: argparse.Namespace) -> int:
     from export.tiny import DEFAULT_SEED, state_digest, tiny_state_dict
 
     output = args.output or Path(f"vista-model-{args.precision}")
-    request = ExportRequest(output, args.precision, args.verify, args.force, args.overwrite)
     overrides = parse_overrides(args.override)
+    if args.calibration_images is not None and args.precision != "int8":
+        raise ConfigError(f"--calibration-images applies to --precision int8 only (not {args.precision})")
     check_export_folder(output, args.overwrite)  # before the checkpoint loads: a refusal costs nothing
+    pairs: tuple = ()
+    if args.calibration_images is not None:
+        from export.precision import calibration_views, view_pairs
+
+        with stage(print, "read calibration frames"):
+            pairs = tuple(view_pairs(calibration_views(args.calibration_images)))
+        print(f"  {len(pairs) + 1} frames of {args.calibration_images}, {len(pairs)} pairs")
+    request = ExportRequest(output, args.precision, args.verify, args.force, args.overwrite, pairs)
     with stage(print, "load checkpoint" if not args.tiny else "generate tiny weights"):
         if args.tiny:
             state = tiny_state_dict(DEFAULT_SEED if args.seed is None else args.seed)

@@ -3,7 +3,8 @@
 Stages: trace the three graphs, convert to the requested precision (int8 calibrates the
 point head's static convolutions on PyTorch activations of the calibration pairs, not the
 verification pair), stamp metadata,
-verify against PyTorch on the sample pair, all in a hidden staging folder beside the
+verify against PyTorch on the sample pair (and, with the user's calibration frames, report int8's
+error on pairs of those frames too), all in a hidden staging folder beside the
 target (removed on any error or stop signal); the manifest is written last and the folder is
 published in one rename, so a folder with a manifest is always complete and verified. A
 variant that misses its tolerance is not written unless `force` is set; an earlier export in
@@ -23,7 +24,7 @@ import torch
 
 from export.model import STA
 from export.onnx_export import OPSET, save_graph, stamp_metadata, trace_to_onnx
-from export.precision import Feeds, convert
+from export.precision import Feeds, Pairs, convert
 from export.samples import calibration_pairs
 from export.verify import VerifyReport, compare, onnx_outputs, sample_inputs, torch_reference
 from vista_edge import __version__
@@ -55,6 +56,7 @@ class ExportRequest:
     verify: bool = True
     force: bool = False
     overwrite: bool = False
+    calibration: Pairs = ()  # the user's view pairs (`--calibration-images`); () = the bundled procedural pairs
 
     def __post_init__(self) -> None:
         if self.precision not in PRECISIONS:
@@ -122,7 +124,9 @@ def export_model(
         for role in ROLES:
             with stage(progress, f"export {role} ({request.precision})"):
                 calibration = (
-                    point_head_calibration(model) if role == POINT_HEAD and request.precision == "int8" else ()
+                    point_head_calibration(model, request.calibration)
+                    if role == POINT_HEAD and request.precision == "int8"
+                    else ()
                 )
                 proto = convert(trace_to_onnx(role, model), request.precision, calibration)
                 stamp_metadata(proto, draft.graph_metadata(role))
@@ -130,12 +134,15 @@ def export_model(
                 save_graph(proto, staging / _graph_file(role))
                 del proto
         report = _verify(model, staging, request, progress) if request.verify else None
+        frames_report = _verify_frames(model, staging, request, progress) if report and request.calibration else None
         with stage(progress, "write"):
             hashed = {}
             for role in ROLES:
                 staged = staging / _graph_file(role)
                 hashed[role] = GraphEntry(role, staged.name, sha256_file(staged), graphs[role].io)
             verification = report.to_json() if report else {}
+            if report and frames_report:
+                verification["calibration_frames"] = frames_report.to_json() | {"pairs": len(request.calibration)}
             manifest = Manifest(request.precision, OPSET, __version__, checkpoint_sha256, config, hashed, verification)
             try:
                 write_manifest(staging, manifest)
@@ -149,13 +156,14 @@ def export_model(
     return ExportResult(out, manifest, report)
 
 
-def point_head_calibration(model: STA) -> Feeds:
+def point_head_calibration(model: STA, pairs: Pairs = ()) -> Feeds:
     """Point-head inputs of both views of the calibration pairs, for int8's static activation ranges.
 
-    PyTorch's activations stand in for the exported fp32 graphs' (equal within 2e-5).
+    `pairs`: the user's frames; none given, the bundled procedural pairs. PyTorch's activations
+    stand in for the exported fp32 graphs' (equal within 2e-5).
     """
     feeds = []
-    for view_i, view_j in calibration_pairs():
+    for view_i, view_j in pairs or calibration_pairs():
         image_i, image_j = torch.from_numpy(normalize(view_i)), torch.from_numpy(normalize(view_j))
         with torch.no_grad():
             tokens_i, tokens_j = model.encode(image_i), model.encode(image_j)
@@ -183,3 +191,28 @@ def _verify(model: STA, staging: Path, request: ExportRequest, progress: Progres
     if failures:
         progress(f"  WARNING: writing despite: {'; '.join(failures)} (--force)")
     return report
+
+
+FRAME_CHECK_PAIRS = 4  # pairs of the user's frames that verification runs through both networks
+
+
+def _verify_frames(model: STA, staging: Path, request: ExportRequest, progress: Progress) -> VerifyReport:
+    """The int8 error on pairs of the user's own frames, worst over the pairs; reported, not gated."""
+    with stage(progress, "verify on your frames"):
+        pairs = request.calibration
+        chosen = sorted({round(k * (len(pairs) - 1) / max(FRAME_CHECK_PAIRS - 1, 1)) for k in range(FRAME_CHECK_PAIRS)})
+        reports = []
+        for index in chosen[: len(pairs)]:
+            image_i, image_j = (normalize(view) for view in pairs[index])
+            reference = torch_reference(model, image_i, image_j)
+            outputs = onnx_outputs({role: staging / _graph_file(role) for role in ROLES}, image_i, image_j)
+            reports.append(compare(request.precision, outputs, reference))
+    worst = VerifyReport(
+        request.precision,
+        {name: max(r.errors[name] for r in reports) for name in reports[0].errors},
+        min(r.tokens_cosine for r in reports),
+    )
+    progress(f"  on {len(reports)} pairs of your frames: {worst.summary()}")
+    if worst.failures():
+        progress(f"  WARNING: on your frames {'; '.join(worst.failures())} (the export check is on the bundled pair)")
+    return worst

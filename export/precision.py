@@ -16,10 +16,15 @@ was 6x slower than fp32 Conv on this CPU; static int8 on all 30 convs made the p
 head convs it runs in 0.71-0.80x of fp32's time, chained error 0.16 (0.18 with no conv int8).
 Entropy and percentile calibration, symmetric activations and subsets keeping only the
 refinenet or the low-resolution convs were no better for error per ms saved.
+
+`calibration_views` reads the user's own frames (`vista-export --calibration-images DIR|VIDEO`):
+up to `MAX_CALIBRATION_FRAMES` evenly spaced frames, preprocessed exactly as SLAM keyframes
+(`vista_edge.preprocess.crop_resize`), consecutive frames paired like keyframe passes.
 """
 
 from __future__ import annotations
 
+import itertools
 import logging
 import tempfile
 import warnings
@@ -41,8 +46,13 @@ from onnxruntime.quantization import (
 from onnxruntime.quantization.shape_inference import quant_pre_process
 
 from export.onnx_export import ROTATE_HALF_PREFIX
+from vista_edge.errors import InputError
 
 Feeds = Sequence[Mapping[str, np.ndarray]]
+Pairs = Sequence[tuple[np.ndarray, np.ndarray]]
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
+MAX_CALIBRATION_FRAMES = 32  # 31 pairs, 62 point-head runs: ranges settle well before (MinMax)
 
 FP32_CONV_SCOPE = "/dpt/head/"  # the final DPT head's convs (full resolution) keep fp32 under int8
 FP32_OPS = ["LayerNormalization", "Softmax", "Exp", "Sigmoid", "ReduceL2", "Div", "Clip", "Max", "Pow", "Sqrt"]
@@ -130,3 +140,65 @@ def convert(proto: onnx.ModelProto, precision: str, calibration: Feeds = ()) -> 
     if precision == "int8":
         return to_int8(proto, calibration)
     return proto
+
+
+def _evenly(count: int, limit: int) -> list[int]:
+    return sorted({round(i * (count - 1) / (limit - 1)) for i in range(limit)}) if count > limit else list(range(count))
+
+
+def _read_image(path: Path) -> np.ndarray:
+    import cv2
+
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise InputError(f"--calibration-images: cannot read {path} as an image; remove it or convert it to PNG")
+    return np.ascontiguousarray(bgr[:, :, ::-1])
+
+
+def _video_frames(path: Path, limit: int) -> list[np.ndarray]:
+    import cv2
+
+    capture = cv2.VideoCapture(str(path))
+    try:
+        count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
+        if not capture.isOpened() or count < 1:
+            raise InputError(f"--calibration-images {path}: not a folder of images nor a video OpenCV can read")
+        frames = []
+        for index in _evenly(count, limit):
+            capture.set(cv2.CAP_PROP_POS_FRAMES, index)
+            ok, bgr = capture.read()
+            if ok:
+                frames.append(np.ascontiguousarray(bgr[:, :, ::-1]))
+        return frames
+    finally:
+        capture.release()
+
+
+def calibration_views(path: Path, limit: int = MAX_CALIBRATION_FRAMES) -> list[np.ndarray]:
+    """224x224 uint8 RGB views of up to `limit` evenly spaced frames of a folder of images (sorted) or a video."""
+    from vista_edge.preprocess import crop_resize
+
+    path = Path(path)
+    if path.is_dir():
+        files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
+        if not files:
+            raise InputError(
+                f"--calibration-images {path} holds no images ({', '.join(IMAGE_SUFFIXES)}): "
+                "give a folder of frames from your robot's camera, or a video"
+            )
+        frames = [_read_image(files[i]) for i in _evenly(len(files), limit)]
+    elif path.is_file():
+        frames = _video_frames(path, limit)
+    else:
+        raise InputError(f"--calibration-images {path} does not exist: give a folder of frames or a video file")
+    if len(frames) < 2:
+        raise InputError(f"--calibration-images {path}: {len(frames)} frame(s) read, at least 2 are needed (pairs)")
+    try:
+        return [crop_resize(frame) for frame in frames]
+    except InputError as err:
+        raise InputError(f"--calibration-images {path}: {err}") from None
+
+
+def view_pairs(views: Sequence[np.ndarray]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Consecutive views paired, as keyframe passes pair neighbours."""
+    return list(itertools.pairwise(views))
