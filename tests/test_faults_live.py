@@ -262,3 +262,27 @@ def test_a_disk_too_full_for_the_pose_csv_keeps_whole_lines_and_says_so(tmp_path
     assert 0 < len(rows) < strict_json(out / "live_summary.json")["frames"]
     assert (out / "live_poses.csv").stat().st_size <= 4 * 1024
     assert_no_temporaries(out)
+
+
+@pytest.mark.parametrize(
+    ("option", "value", "fragment"),
+    [
+        ("--realtime-speed", "inf", "--realtime-speed must be a positive number"),
+        ("--camera-fps", "nan", "--camera-fps must be a positive number"),
+        ("--duration", "inf", "--duration must be a positive number"),
+        ("--scale", "inf", "--scale must be a positive number"),
+        ("--level-wait", "-1", "--level-wait must be 0 or more"),
+        ("--mavlink-sysid", "300", "1 to 255"),
+        ("--gps-origin", "0,0,nan", "altitude"),
+    ],
+)
+def test_bad_live_values_are_one_line_before_anything_starts(
+    tum: Path, tmp_path: Path, capsys, option: str, value: str, fragment: str
+) -> None:
+    from runtime.cli import main
+
+    argv = ["--tum", str(tum), "--realtime", "--mavlink", "udpout:127.0.0.1:9", "--allow-unscaled"]
+    assert main([*argv, "-o", str(tmp_path / "out"), option, value]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("vista-edge: error: ") and fragment in err[0], err
+    assert not (tmp_path / "out").exists()

@@ -7,6 +7,7 @@ and returns a frozen `LiveOptions`, with one-line errors naming the fix.
 from __future__ import annotations
 
 import argparse
+import math
 from dataclasses import dataclass
 
 from vista_edge.errors import ConfigError
@@ -103,6 +104,11 @@ def _size(text: str) -> tuple[int, int]:
     return int(width), int(height)
 
 
+def _positive(value: float | None, option: str, unit: str) -> None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise ConfigError(f"{option} must be a positive number of {unit}, got {value}")
+
+
 def _origin(text: str | None) -> tuple[float, float, float] | None:
     if text is None:
         return None
@@ -110,6 +116,8 @@ def _origin(text: str | None) -> tuple[float, float, float] | None:
         lat, lon, alt = (float(v) for v in text.split(","))
     except ValueError:
         raise ConfigError(f"bad --gps-origin {text!r}: use LAT,LON,ALT in degrees and metres") from None
+    if not math.isfinite(alt):
+        raise ConfigError(f"bad --gps-origin {text!r}: the altitude must be a number of metres")
     if not (-90 <= lat <= 90 and -180 <= lon <= 180):
         raise ConfigError(f"--gps-origin {text!r} is off the globe: latitude in [-90, 90], longitude in [-180, 180]")
     return lat, lon, alt
@@ -126,10 +134,14 @@ def live_options(args: argparse.Namespace) -> LiveOptions:
         raise ConfigError(f"streaming from --{recorded[0]} needs --realtime (pace it like a camera)")
     if args.camera and args.realtime:
         raise ConfigError("--realtime paces recordings; a --camera is live already: drop --realtime")
-    if args.scale is not None and not args.scale > 0:
-        raise ConfigError(f"--scale must be positive metres per SLAM unit, got {args.scale}")
-    if args.duration is not None and not args.duration > 0:
-        raise ConfigError(f"--duration must be positive seconds, got {args.duration}")
+    _positive(args.scale, "--scale", "metres per SLAM unit")
+    _positive(args.duration, "--duration", "seconds")
+    _positive(args.realtime_speed, "--realtime-speed", "times the recorded rate")
+    _positive(args.camera_fps, "--camera-fps", "frames per second")
+    if not (math.isfinite(args.level_wait) and args.level_wait >= 0):
+        raise ConfigError(f"--level-wait must be 0 or more seconds, got {args.level_wait}")
+    if args.mavlink_sysid is not None and not 1 <= args.mavlink_sysid <= 255:
+        raise ConfigError(f"--mavlink-sysid must be a MAVLink system id, 1 to 255, got {args.mavlink_sysid}")
     if args.rangefinder_scale and not args.mavlink:
         raise ConfigError("--rangefinder-scale reads the flight controller's DISTANCE_SENSOR: it needs --mavlink")
     width, height = _size(args.camera_size)
