@@ -1,7 +1,14 @@
-"""Frontend speed: torch eager vs onnxruntime fp32 vs onnxruntime int8, measured in one run.
+"""Frontend speed: torch eager vs onnxruntime fp32 / int8, per execution provider, measured in one run.
 
     .venv/bin/python benchmarks/frontend.py                 # full size, random weights (~3.5 GB RAM extra)
     .venv/bin/python benchmarks/frontend.py --tiny          # smoke run on the tiny config
+    .venv/bin/python benchmarks/frontend.py --keep /tmp/vbench             # keep the exports (fp32/, int8/)
+    /tmp/ov/bin/python benchmarks/frontend.py --from /tmp/vbench           # no torch: e.g. an onnxruntime-openvino venv
+
+With OpenVINOExecutionProvider in the onnxruntime build (`pip install -e '.[openvino]'`), the
+OpenVINO EP (device CPU, options from `runtime.providers`) is timed beside the default CPU provider,
+fp32 and int8. `--from DIR` times exports made earlier with `--keep DIR` without torch: the baseline
+is then onnxruntime fp32 on the CPU provider and the inputs come from it.
 
 Times the encoder (one view), the decoder + pose head (one pair) and the point head (one
 view) over --repeat runs after two warm-ups, engines interleaved run by run so that load from
@@ -23,13 +30,8 @@ from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
-import torch
 
-from export.checkpoint import build_model
-from export.config import STAConfig
-from export.pipeline import ExportRequest, export_model
-from export.tiny import TINY_CONFIG, tiny_state_dict
-from export.verify import sample_inputs, token_cosine
+from runtime.providers import parse_choice, plan
 from runtime.sessions import session_options
 from vista_edge.contract import DECODER, ENCODER, POINT_HEAD
 
@@ -38,15 +40,64 @@ INT8_TARGET = 0.25
 COSINE_TARGET = 0.999
 
 
+OPENVINO = "OpenVINOExecutionProvider"
+
+
+def provider_list(provider: str, threads: int) -> tuple[list, dict]:
+    """The runtime's own provider plan for `cpu` or `openvino` (device CPU) on `threads` threads."""
+    options = [f"cpu.threads={threads}"] + (
+        [f"openvino.threads={threads}", "openvino.model_cache=false"] * (provider == "openvino")
+    )
+    result = plan(parse_choice(provider, options), ort.get_available_providers(), Path(tempfile.gettempdir()))
+    return [(name, opts) if opts else name for name, opts in result.providers], result.session_config
+
+
 def onnx_runners(
-    folder: Path, threads: int, feeds: dict[str, dict[str, np.ndarray]]
+    folder: Path, threads: int, feeds: dict[str, dict[str, np.ndarray]], provider: str = "cpu"
 ) -> dict[str, Callable[[], object]]:
-    options = session_options(threads)
+    providers, config = provider_list(provider, threads)
+    options = session_options(threads, config)
     runners = {}
     for role in (ENCODER, DECODER, POINT_HEAD):
-        session = ort.InferenceSession(str(folder / f"{role}.onnx"), options, providers=["CPUExecutionProvider"])
+        session = ort.InferenceSession(str(folder / f"{role}.onnx"), options, providers=providers)
+        wanted = providers[0] if isinstance(providers[0], str) else providers[0][0]
+        if session.get_providers()[0] != wanted:
+            raise SystemExit(f"{role} did not start on {provider}: {session.get_providers()}")
         runners[role] = lambda session=session, feed=feeds[role]: session.run(None, feed)
     return runners
+
+
+def provider_engines(root: Path, threads: int, feeds: dict) -> dict[str, dict[str, Callable[[], object]]]:
+    engines = {}
+    with_openvino = OPENVINO in ort.get_available_providers()
+    for precision in ("fp32", "int8"):
+        engines[f"onnxruntime {precision}"] = onnx_runners(root / precision, threads, feeds)
+        if with_openvino:
+            engines[f"openvino {precision}"] = onnx_runners(root / precision, threads, feeds, "openvino")
+    return engines
+
+
+def feeds_from_onnx(folder: Path, threads: int) -> tuple[dict[str, dict[str, np.ndarray]], np.ndarray]:
+    """The benchmark inputs through the fp32 export on the CPU provider (the --from mode has no torch)."""
+    from vista_edge.preprocess import normalize
+
+    rng = np.random.default_rng(0)
+    y, x = np.mgrid[0:224, 0:224]
+    views = [(127 + 100 * np.sin(x / (9 + s) + y / 17)[..., None] * rng.random(3)).astype(np.uint8) for s in (0, 4)]
+    image_i, image_j = (normalize(v) for v in views)
+    cpu = {
+        role: ort.InferenceSession(str(folder / f"{role}.onnx"), session_options(threads))
+        for role in (ENCODER, DECODER)
+    }
+    tokens_i, tokens_j = (cpu[ENCODER].run(None, {"image": image})[0] for image in (image_i, image_j))
+    names = [o.name for o in cpu[DECODER].get_outputs()]
+    decoded = dict(zip(names, cpu[DECODER].run(None, {"tokens_i": tokens_i, "tokens_j": tokens_j}), strict=True))
+    feeds = {
+        ENCODER: {"image": image_i},
+        DECODER: {"tokens_i": tokens_i, "tokens_j": tokens_j},
+        POINT_HEAD: {"tokens": tokens_i, "hidden": decoded["hidden_ij"]},
+    }
+    return feeds, tokens_i
 
 
 def main() -> None:
@@ -55,7 +106,18 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=7)
     parser.add_argument("--threads", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--keep", type=Path, help="export into (and reuse from) this folder instead of a temporary one")
+    parser.add_argument("--from", dest="source", type=Path, help="time the fp32/ and int8/ exports in DIR, no torch")
     args = parser.parse_args()
+    if args.source is not None:
+        return main_without_torch(args)
+    import torch
+
+    from export.checkpoint import build_model
+    from export.config import STAConfig
+    from export.pipeline import ExportRequest, export_model
+    from export.tiny import TINY_CONFIG, tiny_state_dict
+    from export.verify import sample_inputs, token_cosine
+
     torch.set_num_threads(args.threads)
     config = TINY_CONFIG if args.tiny else STAConfig()
     model, _ = build_model(tiny_state_dict(seed=0, config=config))
@@ -83,12 +145,35 @@ def main() -> None:
                 export_model(
                     model, "benchmark", ExportRequest(folder, precision, verify=False), progress=lambda _: None
                 )
-            engines[f"onnxruntime {precision}"] = onnx_runners(folder, args.threads, feeds)
+        engines.update(provider_engines(root, args.threads, feeds))
         cosine = token_cosine(engines["onnxruntime int8"][ENCODER]()[0], tokens_i.numpy())
         load_before = os.getloadavg()[0]
         with torch.no_grad():
             times = interleaved_times(engines, args.repeat)
-    print_table(times, config, args.threads, cosine, (load_before, os.getloadavg()[0]))
+    size = "tiny" if config == TINY_CONFIG else "full size"
+    versions = f"onnxruntime {ort.__version__}, torch {torch.__version__}"
+    print_table(times, size, versions, args.threads, cosine, (load_before, os.getloadavg()[0]))
+
+
+def main_without_torch(args: argparse.Namespace) -> None:
+    from vista_edge.contract import read_manifest
+
+    feeds, tokens = feeds_from_onnx(args.source / "fp32", args.threads)
+    engines = provider_engines(args.source, args.threads, feeds)
+    int8_tokens = engines["onnxruntime int8"][ENCODER]()[0]
+    dots = (int8_tokens * tokens).sum(-1) / (np.linalg.norm(int8_tokens, axis=-1) * np.linalg.norm(tokens, axis=-1))
+    load_before = os.getloadavg()[0]
+    times = interleaved_times(engines, args.repeat)
+    width = read_manifest(args.source / "fp32").enc_dim
+    size = f"exports in {args.source} (encoder width {width})"
+    print_table(
+        times,
+        size,
+        f"onnxruntime {ort.__version__}, no torch",
+        args.threads,
+        float(dots.min()),
+        (load_before, os.getloadavg()[0]),
+    )
 
 
 Times = dict[str, dict[str, list[float]]]
@@ -114,14 +199,14 @@ def _verdict(value: float, limit: float, at_most: bool) -> str:
     return "met" if ok else "MISSED"
 
 
-def print_table(times: Times, config: STAConfig, threads: int, cosine: float, load: tuple[float, float]) -> None:
+def print_table(times: Times, size: str, versions: str, threads: int, cosine: float, load: tuple[float, float]) -> None:
+    """Ratios against the first engine (torch eager; onnxruntime fp32 on the CPU provider without torch)."""
     best = {engine: {role: min(t) for role, t in by_role.items()} for engine, by_role in times.items()}
     median = {engine: {role: float(np.median(t)) for role, t in by_role.items()} for engine, by_role in times.items()}
-    baseline = best["torch eager"]
-    size = "tiny" if config == TINY_CONFIG else "full size"
-    versions = f"onnxruntime {ort.__version__}, torch {torch.__version__}"
-    runs = len(next(iter(times["torch eager"].values())))
-    print(f"\nfrontend benchmark: {size}, {threads} threads, CPU, {versions}")
+    base_name = next(iter(best))
+    baseline = best[base_name]
+    runs = len(next(iter(times[base_name].values())))
+    print(f"\nfrontend benchmark: {size}, {threads} threads, CPU, {versions}; ratios against {base_name}")
     print(f"best / median of {runs} interleaved runs; load average {load[0]:.2f} before, {load[1]:.2f} after")
     print(f"{'engine':<18}" + "".join(f"{role + ' ms':>22}{'ratio':>7}" for role in baseline) + f"{'total ratio':>13}")
     for engine in best:
@@ -131,10 +216,15 @@ def print_table(times: Times, config: STAConfig, threads: int, cosine: float, lo
         )
         total = sum(best[engine].values()) / sum(baseline.values())
         print(f"{engine:<18}{cells}{total:13.2f}")
-    fp32 = sum(best["onnxruntime fp32"].values()) / sum(baseline.values())
-    int8 = sum(best["onnxruntime int8"].values()) / sum(baseline.values())
-    print(f"total ratio fp32 {fp32:.2f} (target <= {FP32_TARGET}): {_verdict(fp32, FP32_TARGET, True)}")
-    print(f"total ratio int8 {int8:.2f} (target <= {INT8_TARGET}): {_verdict(int8, INT8_TARGET, True)}")
+    for precision in ("fp32", "int8"):
+        if f"openvino {precision}" in best:
+            ratio = sum(best[f"openvino {precision}"].values()) / sum(best[f"onnxruntime {precision}"].values())
+            print(f"openvino / cpu provider, {precision}: {ratio:.2f}")
+    if base_name == "torch eager":
+        fp32 = sum(best["onnxruntime fp32"].values()) / sum(baseline.values())
+        int8 = sum(best["onnxruntime int8"].values()) / sum(baseline.values())
+        print(f"total ratio fp32 {fp32:.2f} (target <= {FP32_TARGET}): {_verdict(fp32, FP32_TARGET, True)}")
+        print(f"total ratio int8 {int8:.2f} (target <= {INT8_TARGET}): {_verdict(int8, INT8_TARGET, True)}")
     print(
         f"int8 encoder token cosine {cosine:.5f} (target >= {COSINE_TARGET}): {_verdict(cosine, COSINE_TARGET, False)}"
     )
