@@ -14,6 +14,7 @@ import json
 import os
 import signal
 import socket
+import threading
 import time
 from pathlib import Path
 
@@ -286,3 +287,59 @@ def test_bad_live_values_are_one_line_before_anything_starts(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("vista-edge: error: ") and fragment in err[0], err
     assert not (tmp_path / "out").exists()
+
+
+class _LongFinishJob:
+    """A keyframe job whose final PGO never ends by itself: only a shorten request ends it."""
+
+    def __init__(self, blocking: bool) -> None:
+        self.blocking = blocking
+
+    def build(self) -> _IdleBackend:
+        return _IdleBackend()
+
+    def finish(self, _backend: _IdleBackend, _info: object, control) -> dict:
+        from vista_edge.stop import Abandoned
+
+        control.phase("final-pgo")
+        try:
+            with control.abandonable():
+                if self.blocking:  # a wait for the PGO worker thread
+                    threading.Event().wait()
+                while True:  # an optimisation running in Python
+                    sum(range(1000))
+        except Abandoned:
+            return {"abandoned": True}
+
+
+class _IdleBackend:
+    backlog = 0
+
+    def take_frame(self, _frame: object) -> None:
+        return None
+
+
+@pytest.mark.parametrize("blocking", [False, True])
+def test_a_shorten_request_abandons_a_running_final_pgo(blocking: bool) -> None:
+    from runtime.live.worker import KeyframeProcess
+
+    worker = KeyframeProcess(_LongFinishJob(blocking))
+    worker.wait_ready(lambda: False)
+    phases: list[str] = []
+    checks_after_the_phase: list[int] = []
+
+    def shorten_when() -> bool:  # false until the go-ahead for final-pgo went out, then true
+        if phases:
+            checks_after_the_phase.append(1)
+        return len(checks_after_the_phase) >= 2
+
+    result = worker.stop({}, on_phase=phases.append, shorten_when=shorten_when, timeout_s=30)
+    assert result == {"abandoned": True} and phases == ["final-pgo"]
+
+
+def test_a_bad_model_is_one_line_and_leaves_no_live_files(tum: Path, tmp_path: Path) -> None:
+    run = live_run(tum, tmp_path / "out", "--model", str(tmp_path / "no-model"))
+    run.finish()
+    assert_one_line_error(run, "does not exist")
+    assert not (tmp_path / "out").exists()
+    assert_no_temporaries(tmp_path / "out")
