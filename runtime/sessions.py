@@ -120,11 +120,30 @@ def create_session(
     try:
         session = ort.InferenceSession(str(path), sess_options=options, providers=provider_list)
     except Exception as err:  # onnxruntime raises its own untyped Fail/InvalidProtobuf errors
-        first_line = str(err).splitlines()[0] if str(err) else type(err).__name__
-        raise ModelError(f"onnxruntime cannot load {path} ({first_line}); re-run vista-export") from None
+        if provider_list in ([CPU], []):
+            raise ModelError(f"onnxruntime cannot load {path} ({_first_line(err)}); re-run vista-export") from None
+        # a provider that fails to start raises on some builds instead of falling back: CPU tells which it was
+        LOG.warning(
+            "%s: onnxruntime could not open it with %s (%s); trying cpu", path.name, provider_list, _first_line(err)
+        )
+        return create_session(
+            folder,
+            entry,
+            [CPU] if not isinstance(providers, ProviderPlan) else _cpu_only(providers),
+            check_hash=False,
+            threads=threads,
+        )
     _check_io("inputs", session.get_inputs(), entry.io.inputs, path)
     _check_io("outputs", session.get_outputs(), entry.io.outputs, path)
     return session
+
+
+def _first_line(err: Exception) -> str:
+    return str(err).splitlines()[0] if str(err) else type(err).__name__
+
+
+def _cpu_only(result: ProviderPlan) -> ProviderPlan:
+    return ProviderPlan(((CPU, {}),), result.session_config)
 
 
 def _alias(ort_name: str) -> str:

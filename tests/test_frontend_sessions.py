@@ -155,3 +155,25 @@ def test_io_binding_matches_plain_runs_bit_for_bit(frontend: OnnxFrontend) -> No
     hidden = outputs[3]
     assert isinstance(hidden, ort.OrtValue) and hidden.device_name() == "cpu"  # never copied into NumPy
     assert isinstance(outputs[0], np.ndarray)
+
+
+def test_a_provider_that_raises_at_start_falls_back_to_cpu(monkeypatch: pytest.MonkeyPatch, caplog) -> None:
+    real = ort.InferenceSession
+
+    def session(path, sess_options=None, providers=None):
+        if any((p if isinstance(p, str) else p[0]) != CPU for p in providers):
+            raise RuntimeError("Failed to load library libonnxruntime_providers_cuda.so\nmore lines")
+        return real(path, sess_options=sess_options, providers=providers)
+
+    monkeypatch.setattr(ort, "get_available_providers", lambda: ["CUDAExecutionProvider", CPU])
+    monkeypatch.setattr(ort, "InferenceSession", session)
+    with caplog.at_level(logging.WARNING, logger="vista_edge.providers"):
+        frontend = OnnxFrontend(TINY_MODEL, providers="cuda,cpu")
+    assert frontend.used_providers["decoder"] == [CPU]
+    assert (
+        "decoder.onnx: onnxruntime could not open it with" in caplog.text
+        and "libonnxruntime_providers_cuda" in caplog.text
+    )
+    assert frontend.provider_warnings == [
+        f"cuda skipped for encoder, decoder, point_head: {why_not_used('CUDAExecutionProvider')}"
+    ]
