@@ -114,3 +114,20 @@ def test_live_keyframe_job_carries_the_choice(tmp_path: Path) -> None:
         assert SlamJob(output=tmp_path, providers=None).providers is None
     finally:
         choose_providers(None)
+
+
+def test_two_builds_installed_together_stop_the_run_in_one_line(tmp_path: Path) -> None:
+    fake = tmp_path / "site" / "onnxruntime_gpu-1.31.1.dist-info"
+    fake.mkdir(parents=True)
+    (fake / "METADATA").write_text("Metadata-Version: 2.1\nName: onnxruntime-gpu\nVersion: 1.31.1\n")
+    env = {**os.environ, "PYTHONPATH": str(tmp_path / "site"), "XDG_CACHE_HOME": str(tmp_path)}
+    script = Path(sys.executable).with_name("vista-edge")
+    argv = [str(script), "--tum", str(SAMPLE), "-o", str(tmp_path / "out")]
+    done = subprocess.run(argv, capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("vista-edge: error: 2 onnxruntime builds are installed together")
+    assert "onnxruntime-gpu 1.31.1" in lines[0] and "pip uninstall -y onnxruntime onnxruntime-gpu" in lines[0]
+    assert not (tmp_path / "out").exists()
+    doctor = subprocess.run([str(script), "doctor"], capture_output=True, text=True, env=env, timeout=120)
+    assert doctor.returncode == 1 and "problem: more than one onnxruntime build is installed" in doctor.stdout
