@@ -132,7 +132,7 @@ def test_a_live_stop_writes_everything_computed_so_far(tum: Path, tmp_path: Path
     [
         pytest.param("final-pgo", signal.SIGTERM, marks=pytest.mark.slow),  # the keyframe process's full PGO
         pytest.param("final-pgo", signal.SIGINT, marks=pytest.mark.slow),
-        ("write", signal.SIGINT),  # the keyframe process writes the pipeline folder
+        pytest.param("write", signal.SIGINT, marks=pytest.mark.slow),  # the keyframe process writes
         pytest.param("write", signal.SIGHUP, marks=pytest.mark.slow),
     ],
 )
@@ -148,7 +148,7 @@ def test_a_stop_during_the_final_work_still_leaves_complete_files(tum: Path, tmp
 
 
 @pytest.mark.parametrize(
-    "phase", ["frames", pytest.param("model", marks=pytest.mark.slow), pytest.param("write", marks=pytest.mark.slow)]
+    "phase", ["write", pytest.param("model", marks=pytest.mark.slow), pytest.param("frames", marks=pytest.mark.slow)]
 )
 def test_ctrl_c_to_the_whole_process_group_spares_the_keyframe_process(tum: Path, tmp_path: Path, phase) -> None:
     out = tmp_path / "out"
@@ -214,7 +214,6 @@ def _udp_listener() -> socket.socket:
     return sock
 
 
-@pytest.mark.slow
 def test_kill_9_mid_run_loses_at_most_the_last_second_of_poses(tmp_path: Path) -> None:
     from fault_harness import SAMPLE
 
