@@ -61,7 +61,7 @@ def perturbed(world_T_nodes: np.ndarray, rng: np.random.Generator, sd: float) ->
     return out
 
 
-@pytest.mark.parametrize("linear_solver", ["auto", "splu"])
+@pytest.mark.parametrize("linear_solver", ["auto", "frontal", "splu"])
 def test_noise_free_graph_recovers_ground_truth(linear_solver):
     synthetic = make_graph(60, seed=3, noise=NOISE_FREE)
     g = synthetic.build(perturbed(synthetic.node_gt, np.random.default_rng(0), sd=0.05))
@@ -194,7 +194,7 @@ def test_realtime_preset_and_report_fields():
     assert report.num_edges == g.num_edges and report.num_free_nodes == g.num_nodes - 1
 
 
-@pytest.mark.parametrize("linear_solver", ["auto", "splu"])
+@pytest.mark.parametrize("linear_solver", ["auto", "frontal", "splu"])
 @pytest.mark.parametrize("first_view", [None, 18])
 def test_eliminating_pass_nodes_solves_the_same_normal_equations(linear_solver, first_view):
     """The Schur-condensed solve equals a dense solve of the full damped H (all free, and a window)."""

@@ -22,7 +22,13 @@ import numpy as np
 from vista_edge.errors import ConfigError
 from vista_edge.geometry import sim3
 from vista_edge.posegraph import factors
-from vista_edge.posegraph.normal_equations import HAVE_CHOLMOD, NormalEquations, SingularSystemError, resolve_solver
+from vista_edge.posegraph.normal_equations import (
+    HAVE_CHOLMOD,
+    SOLVERS,
+    NormalEquations,
+    SingularSystemError,
+    resolve_solver,
+)
 from vista_edge.posegraph.robust import RobustKernel
 from vista_edge.posegraph.rows import map_rows
 
@@ -57,7 +63,9 @@ class LMParams:
     diag_min: float = 1e-6  # Marquardt diagonal clamp, as the official [1e-6, 1e32]
     diag_max: float = 1e32
     robust: RobustKernel = field(default_factory=RobustKernel)  # applied to loop edges only
-    linear_solver: str = "auto"  # "auto" (cholmod if installed), "cholmod" or "splu"
+    # "auto": cholmod if installed, else frontal on large cores and splu on small ones; or one of
+    # "cholmod", "frontal", "splu" (see `normal_equations`)
+    linear_solver: str = "auto"
 
     def __post_init__(self) -> None:
         if not (isinstance(self.max_iters, int) and self.max_iters >= 0):
@@ -66,8 +74,8 @@ class LMParams:
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ConfigError(f"{name}={value!r} must be a finite non-negative number")
-        if self.linear_solver not in ("auto", "cholmod", "splu"):
-            raise ConfigError(f"linear_solver={self.linear_solver!r}: use 'auto', 'cholmod' or 'splu'")
+        if self.linear_solver not in SOLVERS:
+            raise ConfigError(f"linear_solver={self.linear_solver!r}: use one of {', '.join(SOLVERS)}")
         if self.linear_solver == "cholmod" and not HAVE_CHOLMOD:
             raise ConfigError("linear_solver='cholmod' needs scikit-sparse: pip install 'vista-edge[cholmod]'")
 

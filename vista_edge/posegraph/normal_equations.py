@@ -4,10 +4,15 @@ The pass nodes (two edges each) are eliminated exactly by their Schur complement
 factorising (see `elimination`): at 3000 views only the ~15 % "core" unknowns reach the sparse
 Cholesky. All index maps are built once per problem; each iteration sums the per-edge 7x7
 blocks with sparse ±1 scatter matrices, condenses the small dense groups in one batch, and
-gathers the core blocks straight into CSC storage. CHOLMOD (scikit-sparse, optional extra
-`cholmod`) gets the core with its block rows already in a fill-reducing order of the node graph
-and reuses one symbolic analysis across iterations; without it SciPy's SuperLU factorises the
-core with a minimum-degree ordering. Large systems use several cores (see `rows`).
+gathers the core blocks straight into CSC storage. The core is factorised by
+
+- "cholmod": CHOLMOD (scikit-sparse, optional extra `cholmod`), its block rows already in a
+  fill-reducing order of the node graph, one symbolic analysis reused across iterations;
+- "frontal": `frontal.FrontalCholesky`, nested dissection of the node graph and dense fronts on
+  NumPy/SciPy's own BLAS (every install; the default without CHOLMOD for large cores);
+- "splu": SciPy's SuperLU with a minimum-degree ordering (small cores, where it is quickest).
+
+Large systems use several cores for the per-edge work (see `rows`).
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from vista_edge.posegraph import frontal
 from vista_edge.posegraph.elimination import BLOCK, CORE_SLOTS, EliminationPlan, plan_elimination
 from vista_edge.posegraph.rows import WORKERS, map_rows
 
@@ -41,6 +47,13 @@ METIS_MIN_UNKNOWNS = 5_000
 #: tracking. Above it the supernodes are big enough to share (3000 views, 2 cores: factorisation
 #: 0.85 s -> 0.53 s, solve 20 ms -> 14 ms).
 THREADED_FACTOR_MIN_UNKNOWNS = 5_000
+
+#: Without CHOLMOD, cores of at least this many unknowns get the frontal Cholesky, smaller ones
+#: SuperLU (whose minimum-degree order fills a loop-heavy core almost densely: 3000 views with 35 %
+#: loop passes took over 300 s with SuperLU).
+FRONTAL_MIN_UNKNOWNS = 5_000
+
+SOLVERS = ("auto", "cholmod", "frontal", "splu")
 
 
 def _openblas_thread_setter():
@@ -104,17 +117,23 @@ class NormalEquations:
         self.num_free = num_free
         self._free_a, self._free_b = free_a, free_b
         self._plan = plan_elimination(free_a, free_b, num_free, eliminate)
-        self._solver = solver
         nc = self._plan.num_core
         n = nc * BLOCK
+        if solver == "auto":
+            solver = "cholmod" if HAVE_CHOLMOD else "frontal" if n >= FRONTAL_MIN_UNKNOWNS else "splu"
+        self.solver = solver
         # Core block pattern, its block rows/columns renumbered in a fill-reducing order when
         # CHOLMOD factorises (`_order`: the scalar unknown at each position of that order).
         indptr, indices = self._plan.core_indptr, self._plan.core_indices
         rows = np.repeat(np.arange(nc), np.diff(indptr))
         block_ids = np.arange(len(indices))
         self._order = None
-        if solver == "cholmod" and nc > 1:
-            order = _block_ordering(self._plan)
+        self._frontal = None
+        if solver in ("cholmod", "frontal") and nc > 1:
+            if solver == "cholmod":
+                order = _block_ordering(self._plan)
+            else:
+                order, self._frontal = frontal.analyze(self._plan.core_indptr, self._plan.core_indices, BLOCK)
             rank = np.empty(nc, dtype=np.int64)
             rank[order] = np.arange(nc)
             rows, cols = rank[rows], rank[indices]
@@ -196,7 +215,13 @@ class NormalEquations:
             self._factor = lambda rhs: rhs
             return
         H = sp.csc_matrix((core.reshape(-1)[self._csc_gather], self._csc_indices, self._csc_indptr), shape=(n, n))
-        if self._solver == "cholmod":
+        if self.solver == "frontal" and self._frontal is not None:
+            try:  # H is symmetric: its CSC arrays are also its CSR arrays
+                self._frontal.factorize(sp.csr_matrix((H.data, H.indices, H.indptr), shape=(n, n)))
+            except frontal.NotPositiveDefiniteError as error:
+                raise SingularSystemError(str(error)) from error
+            self._factor = self._frontal.solve
+        elif self.solver == "cholmod":
             try:
                 with _blas_threads_for(n):
                     if self._symbolic is None:
@@ -305,7 +330,7 @@ def _block_ordering(plan: EliminationPlan) -> np.ndarray:
 
 
 def resolve_solver(name: str) -> str:
-    """'auto' -> 'cholmod' when scikit-sparse is installed, else 'splu'."""
+    """'auto' -> 'cholmod' when scikit-sparse is installed, else 'auto' (frontal or splu by core size)."""
     if name == "auto":
-        return "cholmod" if HAVE_CHOLMOD else "splu"
+        return "cholmod" if HAVE_CHOLMOD else "auto"
     return name

@@ -6,6 +6,9 @@ loop passes to spatially close, temporally distant views. Each pass carries its 
 λ_p (its translation and pointmaps are in that scale), so both of its nodes have scale 1/λ_p, and
 scale edges from a view's later nodes to its first node reconcile them. Initial poses are chained
 exactly as the official code does (so they drift). A few loop passes are outliers.
+
+`make_family_graph` builds the benchmark's graph families: a given share of all passes being loop
+passes (5 / 15 / 35 %) and a given share of the loop passes confidently wrong (0 / 1 %), at any size.
 """
 
 from __future__ import annotations
@@ -116,6 +119,75 @@ def make_graph(
     rng = np.random.default_rng(seed)
     view_gt = room_trajectory(num_views, rng, step_m)
     positions = view_gt[:, :3, 3]
+    passes: list[tuple[int, int, bool]] = []
+    for i in range(1, num_views):
+        passes += [(i, j, False) for j in range(max(0, i - neighbors), i)]
+        if i % loop_every == 0 and i > loop_min_gap:
+            distance = np.linalg.norm(positions[: i - loop_min_gap] - positions[i], axis=1)
+            close = np.flatnonzero(distance < loop_radius_m)
+            chosen: list[int] = []
+            for j in close[np.argsort(distance[close])].tolist():
+                if all(abs(j - c) > loop_min_gap for c in chosen):
+                    chosen.append(j)
+                if len(chosen) == loop_edges:
+                    break
+            passes += [(i, j, True) for j in chosen]
+    return _build(view_gt, passes, None, noise, rng)
+
+
+def make_family_graph(
+    num_views: int, loop_fraction: float, outlier_fraction: float, seed: int = 0, neighbors: int = 3
+) -> SyntheticGraph:
+    """A graph of the benchmark families: `loop_fraction` of all passes are loop passes, and
+    `outlier_fraction` of the loop passes (at least one when > 0) are confidently wrong.
+
+    Steps of 0.15 m, longer on small graphs so that the room is walked at least 4 times (every
+    size has revisits); each view after the first half lap gets loop
+    passes to earlier views closer than 1.5 steps + 0.25 m and at least half a lap back, as many as
+    the share needs (stochastic rounding, spread evenly over the views that have candidates).
+    """
+    if not 0.0 <= loop_fraction < 1.0 or not 0.0 <= outlier_fraction <= 1.0:
+        raise ValueError("loop_fraction must be in [0, 1) and outlier_fraction in [0, 1]")
+    rng = np.random.default_rng(seed)
+    circumference = 2 * np.pi * np.sqrt((2.5**2 + 1.5**2) / 2)
+    step_m = max(0.15, 4 * circumference / num_views)
+    view_gt = room_trajectory(num_views, rng, step_m)
+    positions = view_gt[:, :3, 3]
+    lap = circumference / step_m
+    min_gap = max(neighbors + 1, int(lap / 2))
+    radius = 1.5 * step_m + 0.25
+    neighbour_passes = sum(min(i, neighbors) for i in range(1, num_views))
+    wanted = loop_fraction / (1.0 - loop_fraction) * neighbour_passes
+    candidates = [
+        np.flatnonzero(np.linalg.norm(positions[: max(0, i - min_gap)] - positions[i], axis=1) < radius)
+        for i in range(num_views)
+    ]
+    eligible = sum(len(c) > 0 for c in candidates)
+    per_view = wanted / max(eligible, 1)
+    passes: list[tuple[int, int, bool]] = []
+    for i in range(1, num_views):
+        passes += [(i, j, False) for j in range(max(0, i - neighbors), i)]
+        if len(candidates[i]):
+            count = min(len(candidates[i]), int(per_view) + int(rng.uniform() < per_view % 1.0))
+            passes += [(i, int(j), True) for j in np.sort(rng.choice(candidates[i], count, replace=False))]
+    loops = np.flatnonzero([loop for _, _, loop in passes])
+    outliers = np.zeros(len(passes), dtype=bool)
+    if outlier_fraction > 0 and len(loops):
+        count = max(1, round(outlier_fraction * len(loops)))
+        outliers[rng.choice(loops, count, replace=False)] = True
+    return _build(view_gt, passes, outliers, GraphNoise(outlier_fraction=0.0), rng)
+
+
+def _build(
+    view_gt: np.ndarray,
+    passes: list[tuple[int, int, bool]],
+    outliers: np.ndarray | None,
+    noise: GraphNoise,
+    rng: np.random.Generator,
+) -> SyntheticGraph:
+    """Nodes, edges and chained initial poses of `passes` (i, j, loop) in order; `outliers` marks wrong
+    passes (None: each loop pass is one with probability noise.outlier_fraction)."""
+    num_views = len(view_gt)
     node_view: list[int] = []
     node_gt: list[np.ndarray] = []
     node_init: list[np.ndarray] = []
@@ -137,7 +209,7 @@ def make_graph(
         edges.append((n, f, "scale", _similarity(np.eye(4), s), s, float(rng.uniform(3.0, 10.0)), False))
         return n
 
-    def add_pass(i: int, j: int, loop: bool) -> None:
+    def add_pass(i: int, j: int, loop: bool, wrong: bool | None) -> None:
         lam = float(np.exp(noise.pass_log_scale * rng.standard_normal()))
         j_T_i = sim3.inverse(view_gt[j]) @ view_gt[i]
         measured = j_T_i.copy()
@@ -145,7 +217,7 @@ def make_graph(
         baseline = np.linalg.norm(j_T_i[:3, 3])
         sd = noise.translation_rel * baseline + noise.translation_abs
         measured[:3, 3] = lam * (j_T_i[:3, 3] + sd * rng.standard_normal(3))
-        outlier = loop and rng.uniform() < noise.outlier_fraction
+        outlier = (loop and rng.uniform() < noise.outlier_fraction) if wrong is None else wrong
         if outlier:
             measured[:3, :3] = measured[:3, :3] @ so3.exp(np.deg2rad(25.0) * rng.standard_normal(3))
             measured[:3, 3] += lam * 0.5 * rng.standard_normal(3)
@@ -161,20 +233,8 @@ def make_graph(
         edges.append((ni, nj, "loop" if loop else "pose", measured, 1.0, conf, outlier))
 
     first_node[0] = add_node(0, 1.0, view_gt[0].copy())
-    for i in range(1, num_views):
-        for j in range(max(0, i - neighbors), i):
-            add_pass(i, j, loop=False)
-        if i % loop_every == 0 and i > loop_min_gap:
-            distance = np.linalg.norm(positions[: i - loop_min_gap] - positions[i], axis=1)
-            close = np.flatnonzero(distance < loop_radius_m)
-            chosen: list[int] = []
-            for j in close[np.argsort(distance[close])].tolist():
-                if all(abs(j - c) > loop_min_gap for c in chosen):
-                    chosen.append(j)
-                if len(chosen) == loop_edges:
-                    break
-            for j in chosen:
-                add_pass(i, j, loop=True)
+    for index, (i, j, loop) in enumerate(passes):
+        add_pass(i, j, loop, None if outliers is None else bool(outliers[index]))
     a, b, kind, T, s, c, out = zip(*edges, strict=True)
     return SyntheticGraph(
         np.array(node_view),
