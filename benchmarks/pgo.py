@@ -1,7 +1,12 @@
 """Benchmark: vista-edge's sparse LM against GTSAM 4.3 on ViSTA-style Sim(3) pose graphs.
 
-    .venv/bin/python benchmarks/pgo.py                      # 100, 400, 1000, 3000 views
-    .venv/bin/python benchmarks/pgo.py --sizes 100 400 --gtsam-max 400 --repeats 5
+    .venv/bin/python benchmarks/pgo.py --quick              # 100 and 400 views, every family, once
+    .venv/bin/python benchmarks/pgo.py                      # 100, 400, 1000, 3000 views x every family
+    .venv/bin/python benchmarks/pgo.py --sizes 3000 --loops 35 --outliers 1 --gtsam-max 400
+
+Graph families (`make_family_graph`): 5 / 15 / 35 % of all passes being loop passes, 0 / 1 % of
+the loop passes confidently wrong. With outliers a third row runs vista-edge with a Cauchy kernel
+on the loop edges (`--kernel-k`): its cost column is still the plain Σ wᵀ r², ATE is the point.
 
 Solve time is the optimiser alone, the median of `--repeats` runs (graph construction in Python is
 shown apart, as build s); the load average of the shared machine is printed with the table.
@@ -24,8 +29,8 @@ import time
 
 import numpy as np
 
-#: vista-edge at its defaults (relative cost decrease 1e-5, GTSAM's default), and converged to 1e-9.
-VISTA_RUNS = {"vista-edge": None, "vista-edge tol 1e-9": 1e-9}
+#: vista-edge at its defaults (relative cost decrease 1e-5, GTSAM's default), and with a robust kernel.
+VISTA_RUNS = ("vista-edge", "vista-edge cauchy")
 
 #: GTSAM runs above this many views are timed once (3000 views take about a minute).
 GTSAM_REPEAT_MAX_VIEWS = 1000
@@ -52,13 +57,17 @@ def _our_cost(graph_arrays, poses: np.ndarray) -> float:
     return float(factors.squared_norms(r, graph_arrays.weight).sum())
 
 
-def _solve_vista(synthetic, rel_cost_tol: float | None) -> tuple[np.ndarray, int, float, float]:
-    """(poses, iterations, build s, solve s)."""
+def _solve_vista(synthetic, kernel_k: float | None) -> tuple[np.ndarray, int, float, float, str]:
+    """(poses, iterations, build s, solve s, linear solver)."""
+    from vista_edge.posegraph import RobustKernel
+
     start = time.perf_counter()
     graph = synthetic.build()
     built = time.perf_counter()
-    report = graph.optimize() if rel_cost_tol is None else graph.optimize(rel_cost_tol=rel_cost_tol)
-    return graph.poses(), report.iterations, built - start, time.perf_counter() - built
+    robust = RobustKernel() if kernel_k is None else RobustKernel("cauchy", kernel_k)
+    report = graph.optimize(robust=robust)
+    solved = time.perf_counter()
+    return graph.poses(), report.iterations, built - start, solved - built, report.linear_solver
 
 
 def _solve_gtsam(synthetic) -> tuple[np.ndarray, int, float, float]:
@@ -103,17 +112,18 @@ def _solve_gtsam(synthetic) -> tuple[np.ndarray, int, float, float]:
     for n in range(len(synthetic.node_init)):
         G = result.atSimilarity3(n).matrix()
         poses.append(G / G[3, 3])
-    return np.array(poses), optimizer.iterations(), built - start, solved - built
+    return np.array(poses), optimizer.iterations(), built - start, solved - built, "GTSAM LM"
 
 
-def run_case(solver: str, num_views: int, seed: int, repeats: int) -> dict:
+def run_case(solver: str, family: tuple[int, float, float], seed: int, repeats: int, kernel_k: float) -> dict:
     """Generate the graph, solve it `repeats` times from the same start, score it (runs in a child process).
 
     Times are medians over the repeats (the machine is shared); peak memory is the first run's.
     """
-    from vista_edge.posegraph.synthetic import make_graph
+    from vista_edge.posegraph.synthetic import make_family_graph
 
-    synthetic = make_graph(num_views, seed=seed)
+    num_views, loop_fraction, outlier_fraction = family
+    synthetic = make_family_graph(num_views, loop_fraction, outlier_fraction, seed=seed)
     edges = synthetic.build().edges()
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     runs = []
@@ -121,7 +131,7 @@ def run_case(solver: str, num_views: int, seed: int, repeats: int) -> dict:
         if solver == "gtsam":
             runs.append(_solve_gtsam(synthetic))
         else:
-            runs.append(_solve_vista(synthetic, VISTA_RUNS[solver]))
+            runs.append(_solve_vista(synthetic, kernel_k if solver == "vista-edge cauchy" else None))
         if len(runs) == 1:
             peak_mb = max(0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss_before) / 1024.0
     poses, iterations = runs[0][0], runs[0][1]
@@ -131,6 +141,8 @@ def run_case(solver: str, num_views: int, seed: int, repeats: int) -> dict:
     return {
         "solver": solver,
         "views": num_views,
+        "family": f"{loop_fraction:.0%} / {outlier_fraction:.0%}",
+        "linear": runs[0][4],
         "nodes": len(synthetic.node_init),
         "edges": len(edges),
         "time_s": seconds,
@@ -143,40 +155,49 @@ def run_case(solver: str, num_views: int, seed: int, repeats: int) -> dict:
     }
 
 
-def _in_child(solver: str, num_views: int, seed: int, repeats: int) -> dict:
+def _in_child(solver: str, family: tuple[int, float, float], seed: int, repeats: int, kernel_k: float) -> dict:
     with mp.get_context("spawn").Pool(1) as pool:
-        return pool.apply(run_case, (solver, num_views, seed, repeats))
+        return pool.apply(run_case, (solver, family, seed, repeats, kernel_k))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[100, 400, 1000, 3000])
+    parser.add_argument("--loops", type=float, nargs="+", default=[5, 15, 35], help="loop passes, %% of all passes")
+    parser.add_argument("--outliers", type=float, nargs="+", default=[0, 1], help="wrong loop passes, %% of loops")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--gtsam-max", type=int, default=3000, help="skip GTSAM above this many views")
     parser.add_argument("--repeats", type=int, default=3, help="timed runs per case (median reported)")
+    parser.add_argument("--kernel-k", type=float, default=0.05, help="Cauchy threshold of the robust row")
+    parser.add_argument("--quick", action="store_true", help="100 and 400 views, every family, one run each")
     args = parser.parse_args()
+    if args.quick:
+        args.sizes, args.repeats = [100, 400], 1
     print(f"<!-- load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())} -->")
-    columns = ["views", "nodes", "edges", "solver", "solve s", "speed-up", "iters", "final cost", "cost / GTSAM"]
-    print("| " + " | ".join([*columns, "ATE m", "peak MB", "build s"]) + " |")
-    print("|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    columns = ["views", "loops / wrong", "nodes", "edges", "solver", "linear", "solve s", "speed-up", "iters"]
+    columns += ["final cost", "cost / GTSAM", "ATE m", "peak MB"]
+    print("| " + " | ".join(columns) + " |")
+    print("|---:|---|---:|---:|---|---|---:|---:|---:|---:|---:|---:|---:|")
     for num_views in args.sizes:
-        rows = [_in_child(solver, num_views, args.seed, args.repeats) for solver in VISTA_RUNS]
-        ours = rows[0]
-        if num_views <= args.gtsam_max:
-            gtsam_repeats = args.repeats if num_views <= GTSAM_REPEAT_MAX_VIEWS else 1
-            rows.insert(0, _in_child("gtsam", num_views, args.seed, gtsam_repeats))
-        baseline = rows[0]
-        for row in rows:
-            speedup = baseline["time_s"] / row["time_s"]
-            cost_ratio = row["cost"] / baseline["cost"]
-            print(
-                f"| {row['views']} | {row['nodes']} | {row['edges']} | {row['solver']} | {row['time_s']:.3f} "
-                f"| {speedup:.1f}× | {row['iterations']} | {row['cost']:.10g} | {cost_ratio:.6f} | {row['ate_m']:.4f} "
-                f"| {row['peak_mb']:.0f} | {row['build_s']:.2f} |",
-                flush=True,
-            )
-        load = " ".join(f"{x:.2f}" for x in os.getloadavg())
-        print(f"<!-- {num_views} views: initial cost {ours['cost_init']:.6g}; load average {load} -->", flush=True)
+        for loops in args.loops:
+            for outliers in args.outliers:
+                family = (num_views, loops / 100.0, outliers / 100.0)
+                solvers = VISTA_RUNS if outliers > 0 else VISTA_RUNS[:1]
+                rows = [_in_child(solver, family, args.seed, args.repeats, args.kernel_k) for solver in solvers]
+                if num_views <= args.gtsam_max:
+                    gtsam_repeats = args.repeats if num_views <= GTSAM_REPEAT_MAX_VIEWS else 1
+                    rows.insert(0, _in_child("gtsam", family, args.seed, gtsam_repeats, args.kernel_k))
+                baseline = rows[0]
+                for row in rows:
+                    speedup = baseline["time_s"] / row["time_s"]
+                    cost_ratio = row["cost"] / baseline["cost"]
+                    print(
+                        f"| {row['views']} | {row['family']} | {row['nodes']} | {row['edges']} | {row['solver']} "
+                        f"| {row['linear']} | {row['time_s']:.3f} | {speedup:.1f}× | {row['iterations']} "
+                        f"| {row['cost']:.7g} | {cost_ratio:.6f} | {row['ate_m']:.4f} | {row['peak_mb']:.0f} |",
+                        flush=True,
+                    )
+    print(f"<!-- load average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())} -->")
 
 
 if __name__ == "__main__":

@@ -94,3 +94,37 @@ def test_frontal_and_superlu_reach_the_same_optimum_on_a_loop_heavy_graph():
     r2 = with_splu.optimize(linear_solver="splu", rel_cost_tol=1e-10)
     assert r1.cost_after == pytest.approx(r2.cost_after, rel=1e-8)
     np.testing.assert_allclose(with_frontal.poses(), with_splu.poses(), atol=1e-6)
+
+
+def test_optimize_is_a_pure_function_and_apply_swaps_its_values():
+    from vista_edge.posegraph import LMParams, optimize
+    from vista_edge.posegraph.synthetic import make_graph
+
+    synthetic = make_graph(40, seed=30)
+    graph = synthetic.build()
+    snapshot = graph.snapshot()
+    initial = snapshot.world_T_nodes.copy()
+    result = optimize(snapshot.factor_graph, initial, LMParams(rel_cost_tol=1e-9))
+    np.testing.assert_array_equal(initial, snapshot.world_T_nodes)  # nothing mutated
+    np.testing.assert_array_equal(graph.poses(), initial)
+    assert result.cost < result.report.cost_before and result.iterations >= 1
+    fixed = ~snapshot.free
+    np.testing.assert_array_equal(result.values[fixed], initial[fixed])
+    again = optimize(snapshot.factor_graph, initial, LMParams(rel_cost_tol=1e-9))
+    np.testing.assert_array_equal(again.values, result.values)  # deterministic
+    graph.optimize(rel_cost_tol=1e-9)
+    np.testing.assert_allclose(graph.poses(), result.values, atol=1e-12)
+
+
+def test_node_and_edge_storage_grows_past_its_capacity():
+    from vista_edge.posegraph.synthetic import make_graph
+
+    synthetic = make_graph(30, seed=31)  # ~200 nodes: several doublings from 16
+    graph = synthetic.build()
+    assert graph.num_nodes == len(synthetic.node_init) and graph.num_edges == len(synthetic.edge_a)
+    np.testing.assert_array_equal(graph.poses(), synthetic.node_init)
+    edges = graph.edges()
+    np.testing.assert_array_equal(edges.a, synthetic.edge_a)
+    assert graph.view(graph.num_nodes - 1) == synthetic.node_view[-1]
+    edges.a[:] = 0  # a copy: the graph is unchanged
+    assert graph.edges().a[-1] == synthetic.edge_a[-1]

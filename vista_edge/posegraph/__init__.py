@@ -2,23 +2,35 @@
 
 g = PoseGraph(); n = g.add_node(view, world_T_cam); g.add_pose_edge(a, b, b_T_a, conf)
 g.add_scale_edge(a, b, s, conf); report = g.optimize(free=None); g.pose(n)
+
+Pure, GTSAM-style: result = optimize(g.snapshot().factor_graph, initial, params); result.values
 """
 
 from vista_edge.posegraph.async_optimizer import AsyncOptimizer
 from vista_edge.posegraph.graph import PoseGraph
 from vista_edge.posegraph.lm import LMParams, OptimizeReport, StopReason
 from vista_edge.posegraph.robust import KernelKind, RobustKernel
-from vista_edge.posegraph.snapshot import GraphSnapshot, OptimizationResult, optimize_snapshot
+from vista_edge.posegraph.snapshot import (
+    FactorGraph,
+    GraphSnapshot,
+    LMResult,
+    OptimizationResult,
+    optimize,
+    optimize_snapshot,
+)
 
 __all__ = [
     "AsyncOptimizer",
+    "FactorGraph",
     "GraphSnapshot",
     "KernelKind",
     "LMParams",
+    "LMResult",
     "OptimizationResult",
     "OptimizeReport",
     "PoseGraph",
     "RobustKernel",
     "StopReason",
+    "optimize",
     "optimize_snapshot",
 ]

@@ -3,7 +3,10 @@
 Conventions (OFFICIAL_FACTS §4): a node is N = world_T_cam = [[sR, t], [0, 1]]; edge (a, b, E) has
 residual Log(E · N_a⁻¹ · N_b) and is satisfied exactly when N_a = N_b · E; cost = Σ wᵀ r².
 Thread-safe: every method takes the graph's lock, and `snapshot` / `apply` let the optimiser run
-in another thread (see `AsyncOptimizer`).
+in another thread (see `AsyncOptimizer`). Nodes and edges are stored in NumPy arrays that grow by
+doubling (`_Column`), so snapshots are slices, not list conversions. Optimisation itself is the pure
+function `optimize(factor_graph, initial, params) -> LMResult`; `PoseGraph.optimize` is it plus
+writing the values back.
 """
 
 from __future__ import annotations
@@ -24,18 +27,40 @@ from vista_edge.posegraph.snapshot import GraphSnapshot, OptimizationResult, opt
 SCALE_EDGE_POSE_WEIGHT = 2.0
 
 
+class _Column:
+    """An append-only array of rows of one shape and dtype, grown by doubling (amortised O(1) append)."""
+
+    def __init__(self, row_shape: tuple[int, ...], dtype: type) -> None:
+        self._data = np.zeros((16, *row_shape), dtype=dtype)
+        self._size = 0
+
+    def append(self, row) -> None:
+        if self._size == len(self._data):
+            self._data = np.concatenate([self._data, np.zeros_like(self._data)])
+        self._data[self._size] = row
+        self._size += 1
+
+    def __len__(self) -> int:
+        return self._size
+
+    @property
+    def view(self) -> np.ndarray:
+        """The filled rows (a view: copy before handing out)."""
+        return self._data[: self._size]
+
+
 class PoseGraph:
     """Build with add_node / add_pose_edge / add_scale_edge, then optimize(); read back with pose(n)."""
 
     def __init__(self) -> None:
         self._lock = threading.RLock()
-        self._poses: list[np.ndarray] = []
-        self._views: list[int] = []
-        self._edge_a: list[int] = []
-        self._edge_b: list[int] = []
-        self._measurements: list[np.ndarray] = []
-        self._weights: list[np.ndarray] = []
-        self._loop: list[bool] = []
+        self._poses = _Column((4, 4), np.float64)
+        self._views = _Column((), np.int64)
+        self._edge_a = _Column((), np.int64)
+        self._edge_b = _Column((), np.int64)
+        self._measurements = _Column((4, 4), np.float64)
+        self._weights = _Column((7,), np.float64)
+        self._loop = _Column((), bool)
 
     # ---- building -------------------------------------------------------------------------------
     def add_node(self, view: int, world_T_cam: np.ndarray) -> int:
@@ -102,16 +127,16 @@ class PoseGraph:
     def pose(self, node: int) -> np.ndarray:
         """world_T_cam of a node (4x4 similarity, a copy)."""
         with self._lock:
-            return self._poses[validation.node_id("node", node, len(self._poses))].copy()
+            return self._poses.view[validation.node_id("node", node, len(self._poses))].copy()
 
     def poses(self) -> np.ndarray:
         """All node poses (N, 4, 4)."""
         with self._lock:
-            return np.array(self._poses).reshape(-1, 4, 4)
+            return self._poses.view.copy()
 
     def view(self, node: int) -> int:
         with self._lock:
-            return self._views[validation.node_id("node", node, len(self._poses))]
+            return int(self._views.view[validation.node_id("node", node, len(self._poses))])
 
     def window(self, first_view: int, extra_views: Iterable[int] = ()) -> list[int]:
         """Free set of the official windowed PGO: nodes of views ≥ first_view plus nodes of loop-related views.
@@ -119,17 +144,17 @@ class PoseGraph:
         The pipeline passes first_view = max(0, num_views - 2·pgo_every).
         """
         with self._lock:
-            return gauge.window(np.array(self._views, dtype=np.int64), first_view, extra_views).tolist()
+            return gauge.window(self._views.view, first_view, extra_views).tolist()
 
     def edges(self) -> factors.EdgeSet:
         """All edges as arrays (copies)."""
         with self._lock:
             return factors.EdgeSet(
-                np.array(self._edge_a, dtype=np.int64),
-                np.array(self._edge_b, dtype=np.int64),
-                np.array(self._measurements).reshape(-1, 4, 4),
-                np.array(self._weights).reshape(-1, 7),
-                np.array(self._loop, dtype=bool),
+                self._edge_a.view.copy(),
+                self._edge_b.view.copy(),
+                self._measurements.view.copy(),
+                self._weights.view.copy(),
+                self._loop.view.copy(),
             )
 
     def cost(self) -> float:
@@ -146,7 +171,7 @@ class PoseGraph:
             edges = self.edges()
             mask = gauge.free_mask(self.num_nodes, free)
             mask = gauge.fix_gauges(mask, edges.a, edges.b)
-            return GraphSnapshot(self.poses(), np.array(self._views, dtype=np.int64), edges, mask)
+            return GraphSnapshot(self.poses(), self._views.view.copy(), edges, mask)
 
     def apply(self, result: OptimizationResult) -> None:
         """Merge an optimisation result back.
@@ -159,14 +184,13 @@ class PoseGraph:
             n_old = result.num_nodes
             correction = np.broadcast_to(np.eye(4), (self.num_nodes, 4, 4)).copy()
             correction[result.free_ids] = result.world_T_free @ sim3.inverse(result.world_T_free_before)
-            for node, pose in zip(result.free_ids.tolist(), result.world_T_free, strict=True):
-                self._poses[node] = pose.copy()
+            self._poses.view[result.free_ids] = result.world_T_free  # the merge swaps values
             if self.num_nodes > n_old:
                 self._carry_new_nodes(n_old, correction)
 
     def _carry_new_nodes(self, n_old: int, correction: np.ndarray) -> None:
         assigned = np.arange(self.num_nodes) < n_old
-        a, b = np.array(self._edge_a), np.array(self._edge_b)
+        a, b = self._edge_a.view, self._edge_b.view
         changed = True
         while changed:
             changed = False
@@ -177,8 +201,8 @@ class PoseGraph:
                     correction[dst_ids] = correction[src[hits[first]]]
                     assigned[dst_ids] = True
                     changed = True
-        for node in range(n_old, self.num_nodes):
-            self._poses[node] = correction[node] @ self._poses[node]
+        poses = self._poses.view
+        poses[n_old:] = correction[n_old:] @ poses[n_old:]
 
     def optimize(
         self, free: Iterable[int] | None = None, params: LMParams | None = None, **overrides

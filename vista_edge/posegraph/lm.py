@@ -98,6 +98,7 @@ class OptimizeReport:
     stop_reason: StopReason
     num_free_nodes: int
     num_edges: int
+    linear_solver: str = ""  # what factorised the core: "cholmod", "frontal" or "splu" ("" = nothing to do)
 
 
 class _Iterate:
@@ -172,6 +173,7 @@ def levenberg_marquardt(
     current = _Iterate(poses, edges, kernel)
     cost = cost_before = current.cost
     counts = {"iterations": 0, "rejected": 0, "factorizations": 0}
+    linear = {"solver": ""}
 
     def report(reason: StopReason) -> OptimizeReport:
         return OptimizeReport(
@@ -184,6 +186,7 @@ def levenberg_marquardt(
             reason,
             len(free_ids),
             len(edges),
+            linear["solver"],
         )
 
     if len(free_ids) == 0 or len(edges) == 0:
@@ -191,6 +194,7 @@ def levenberg_marquardt(
     system = NormalEquations(
         free_index[edges.a], free_index[edges.b], len(free_ids), resolve_solver(params.linear_solver)
     )
+    linear["solver"] = system.solver
     lam, nu = params.lambda_init, 2.0
     need_factor, last_decrease, scaling, chord_before = True, np.inf, None, False
     while counts["iterations"] < params.max_iters:

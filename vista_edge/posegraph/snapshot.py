@@ -1,8 +1,13 @@
-"""Frozen copies of a pose graph for optimisation off the tracking thread, and their results.
+"""The pure optimisation function, frozen copies of a pose graph, and their results.
+
+GTSAM-style (`LevenbergMarquardtOptimizer(graph, initial, params).optimize()`):
+
+    result = optimize(factor_graph, initial, params)   # pure: new values, nothing mutated
+    result.values, result.iterations, result.cost, result.stop_reason
 
 `PoseGraph.snapshot()` copies the arrays under the graph's lock; `optimize_snapshot` touches only
 that copy (so it can run in a worker while nodes and edges keep being added), and
-`PoseGraph.apply(result)` merges the optimised poses back.
+`PoseGraph.apply(result)` merges the optimised poses back by swapping in the new values.
 """
 
 from __future__ import annotations
@@ -11,8 +16,52 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vista_edge.errors import GraphError
 from vista_edge.posegraph import factors
-from vista_edge.posegraph.lm import LMParams, OptimizeReport, levenberg_marquardt
+from vista_edge.posegraph.lm import LMParams, OptimizeReport, StopReason, levenberg_marquardt
+
+
+@dataclass(frozen=True)
+class FactorGraph:
+    """What is optimised, without values: all edges and which nodes are free (N,), gauges already fixed."""
+
+    edges: factors.EdgeSet
+    free: np.ndarray
+
+    @property
+    def num_nodes(self) -> int:
+        return len(self.free)
+
+
+@dataclass(frozen=True)
+class LMResult:
+    """`values` (N, 4, 4): world_T_cam of every node after optimisation (fixed nodes as given)."""
+
+    values: np.ndarray
+    report: OptimizeReport
+
+    @property
+    def iterations(self) -> int:
+        return self.report.iterations
+
+    @property
+    def cost(self) -> float:
+        return self.report.cost_after
+
+    @property
+    def stop_reason(self) -> StopReason:
+        return self.report.stop_reason
+
+
+def optimize(graph: FactorGraph, initial: np.ndarray, params: LMParams | None = None) -> LMResult:
+    """LM on the edges with at least one free endpoint, from `initial` (N, 4, 4); pure (copies in, new values out)."""
+    initial = np.asarray(initial, dtype=float)
+    if initial.shape != (graph.num_nodes, 4, 4):
+        raise GraphError(f"initial has shape {initial.shape}: pass ({graph.num_nodes}, 4, 4) node poses")
+    edges = graph.edges
+    active = graph.free[edges.a] | graph.free[edges.b]
+    values, report = levenberg_marquardt(initial, graph.free, edges.subset(active), params or LMParams())
+    return LMResult(values, report)
 
 
 @dataclass(frozen=True)
@@ -28,6 +77,10 @@ class GraphSnapshot:
     def num_nodes(self) -> int:
         return len(self.world_T_nodes)
 
+    @property
+    def factor_graph(self) -> FactorGraph:
+        return FactorGraph(self.edges, self.free)
+
 
 @dataclass(frozen=True)
 class OptimizationResult:
@@ -41,11 +94,9 @@ class OptimizationResult:
 
 
 def optimize_snapshot(snapshot: GraphSnapshot, params: LMParams) -> OptimizationResult:
-    """LM on the edges with at least one free endpoint; fixed nodes stay as they are."""
-    edges = snapshot.edges
-    active = snapshot.free[edges.a] | snapshot.free[edges.b]
-    poses, report = levenberg_marquardt(snapshot.world_T_nodes, snapshot.free, edges.subset(active), params)
+    """`optimize` on a snapshot, as the optimised free nodes' poses before and after (for `PoseGraph.apply`)."""
+    result = optimize(snapshot.factor_graph, snapshot.world_T_nodes, params)
     free_ids = np.flatnonzero(snapshot.free)
     return OptimizationResult(
-        snapshot.num_nodes, free_ids, snapshot.world_T_nodes[free_ids].copy(), poses[free_ids], report
+        snapshot.num_nodes, free_ids, snapshot.world_T_nodes[free_ids].copy(), result.values[free_ids], result.report
     )
