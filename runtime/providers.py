@@ -373,7 +373,10 @@ def parse_choice(providers: str | Sequence[str] | None = None, options: Sequence
 
 def as_choice(providers: ProviderChoice | str | Sequence[str] | None, options: Sequence[str] = ()) -> ProviderChoice:
     if isinstance(providers, ProviderChoice):
-        return providers if not options else parse_choice(providers.order, options)
+        if not options:
+            return providers
+        added = parse_choice(providers.order, options)
+        return ProviderChoice(providers.order, providers.values + added.values)
     return parse_choice(providers, options)
 
 

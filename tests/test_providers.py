@@ -13,6 +13,7 @@ from runtime.providers import (
     PROVIDERS,
     InstallError,
     ProviderChoice,
+    as_choice,
     check_single_build,
     installed_builds,
     is_onnxruntime_build,
@@ -81,6 +82,9 @@ def test_order_devices_and_options() -> None:
     assert later.with_default("cpu", "threads", 8).value("cpu", "threads") == 3
     assert parse_choice("cpu").with_default("cpu", "threads", 8).value("cpu", "threads") == 8
     assert pickle.loads(pickle.dumps(choice)) == choice  # crosses the keyframe process's spawn
+    merged = as_choice(choice, ["cuda.memory_gb=2"])
+    assert merged.value("cuda", "device") == 1 and merged.value("cuda", "memory_gb") == 2.0
+    assert as_choice(choice) is choice and as_choice("cuda:1").value("cuda", "device") == 1
 
 
 @pytest.mark.parametrize(
