@@ -101,8 +101,9 @@ def time_graph(session: Any, feed: dict[str, Any], repeat: int) -> tuple[list[An
 def run(args: argparse.Namespace) -> int:
     import onnxruntime as ort
 
+    from runtime.builds import installed_builds
     from runtime.inputs import DEFAULT_MODEL, provider_choice
-    from runtime.providers import BY_ORT_NAME, CPU, ProviderPlan, engine_cache_root, installed_builds, model_digest
+    from runtime.providers import BY_ORT_NAME, CPU, ProviderPlan, engine_cache_root, model_digest
     from runtime.sessions import create_session, plan_providers
     from vista_edge.contract import ROLES, read_manifest
     from vista_edge.errors import ConfigError

@@ -1,4 +1,4 @@
-"""Execution providers: the installed onnxruntime build, `--providers`, and the one table of options.
+"""Execution providers: `--providers`, and the one table of per-provider options.
 
 `PROVIDERS` is the only place that knows each provider's options (RapidOCR's `provider_config`
 idea): its ORT name, what `name:DEVICE` sets, each option's type, default and ORT key, and the
@@ -16,73 +16,15 @@ from __future__ import annotations
 
 import difflib
 import hashlib
-import importlib.metadata
-import importlib.util
-import logging
 import os
-import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from vista_edge.errors import ConfigError, VistaEdgeError
-
-LOG = logging.getLogger("vista_edge.providers")
+from vista_edge.errors import ConfigError
 
 CPU = "CPUExecutionProvider"
-
-
-class InstallError(VistaEdgeError):
-    """The Python environment has no onnxruntime, or more than one build of it."""
-
-
-# ---- which onnxruntime build is installed -------------------------------------------------------
-
-EXTRA_OF_BUILD = {"onnxruntime": "cpu", "onnxruntime-gpu": "gpu", "onnxruntime-openvino": "openvino"}
-_NOT_BUILDS = ("extensions", "genai", "tools")  # onnxruntime-* helper packages that are not a runtime
-
-
-def _normalise(name: str) -> str:
-    return re.sub(r"[-_.]+", "-", name).lower()
-
-
-def is_onnxruntime_build(name: str) -> bool:
-    """onnxruntime, onnxruntime-gpu, -openvino, -directml, -qnn, ort-nightly…: each ships the `onnxruntime` module."""
-    name = _normalise(name)
-    if name == "onnxruntime" or name.startswith("ort-nightly"):
-        return True
-    return name.startswith("onnxruntime-") and not any(word in name for word in _NOT_BUILDS)
-
-
-def installed_builds(distributions: Iterable[Any] | None = None) -> list[tuple[str, str]]:
-    """(distribution name, version) of every onnxruntime build installed, sorted, each once."""
-    found = {}
-    for dist in importlib.metadata.distributions() if distributions is None else distributions:
-        name = dist.metadata["Name"] or ""
-        if is_onnxruntime_build(name):
-            found.setdefault(_normalise(name), dist.version)
-    return sorted(found.items())
-
-
-def check_single_build(distributions: Iterable[Any] | None = None) -> tuple[str, str] | None:
-    """The one installed build; `InstallError` when two share the `onnxruntime` module or none is there."""
-    builds = installed_builds(distributions)
-    if len(builds) > 1:
-        names = ", ".join(f"{name} {version}" for name, version in builds)
-        raise InstallError(
-            f"{len(builds)} onnxruntime builds are installed together ({names}) and overwrite each other's "
-            f"onnxruntime module: pip uninstall -y {' '.join(name for name, _ in builds)}, then reinstall one: "
-            "pip install -e '.[cpu]' (or '.[gpu]', '.[openvino]')"
-        )
-    if builds:
-        return builds[0]
-    if distributions is None and importlib.util.find_spec("onnxruntime") is not None:
-        return None  # built from source or installed without metadata: nothing to compare
-    raise InstallError(
-        "no onnxruntime is installed: pip install -e '.[cpu]' (or '.[gpu]' for CUDA/TensorRT, '.[openvino]' for "
-        "Intel; on a Jetson JetPack's onnxruntime-gpu wheel first, see the README)"
-    )
 
 
 # ---- the options table --------------------------------------------------------------------------

@@ -16,13 +16,13 @@ from typing import Any
 
 import onnxruntime as ort
 
+from runtime.builds import check_single_build
 from runtime.providers import (
     BY_ORT_NAME,
     CPU,
     ProviderChoice,
     ProviderPlan,
     as_choice,
-    check_single_build,
     engine_cache_root,
     plan,
     why_not_used,

@@ -1,4 +1,4 @@
-"""runtime.providers: the installed-build check, `--providers` parsing, the options table and the plan (CPU only)."""
+"""runtime.builds and runtime.providers: installed-build check, `--providers` parsing, options table, plan (CPU)."""
 
 from __future__ import annotations
 
@@ -8,15 +8,12 @@ from types import SimpleNamespace
 
 import pytest
 
+from runtime.builds import InstallError, check_single_build, installed_builds, is_onnxruntime_build
 from runtime.providers import (
     CPU,
     PROVIDERS,
-    InstallError,
     ProviderChoice,
     as_choice,
-    check_single_build,
-    installed_builds,
-    is_onnxruntime_build,
     model_digest,
     parse_choice,
     plan,
