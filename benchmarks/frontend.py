@@ -7,8 +7,10 @@
 
 With OpenVINOExecutionProvider in the onnxruntime build (`pip install -e '.[openvino]'`), the
 OpenVINO EP (device CPU, options from `runtime.providers`) is timed beside the default CPU provider,
-fp32 and int8. `--from DIR` times exports made earlier with `--keep DIR` without torch: the baseline
-is then onnxruntime fp32 on the CPU provider and the inputs come from it.
+fp32 and int8; with the GPU build (`.[gpu]`), CUDA fp32 and TensorRT fp32 / fp16 on the fp32 export
+(engines cached beside the exports: use `--keep DIR` to build them once). `--from DIR` times
+exports made earlier with `--keep DIR` without torch: the baseline is then onnxruntime fp32 on
+the CPU provider and the inputs come from it.
 
 Times the encoder (one view), the decoder + pose head (one pair) and the point head (one
 view) over --repeat runs after two warm-ups, engines interleaved run by run so that load from
@@ -43,37 +45,57 @@ COSINE_TARGET = 0.999
 OPENVINO = "OpenVINOExecutionProvider"
 
 
-def provider_list(provider: str, threads: int) -> tuple[list, dict]:
-    """The runtime's own provider plan for `cpu` or `openvino` (device CPU) on `threads` threads."""
-    options = [f"cpu.threads={threads}"] + (
-        [f"openvino.threads={threads}", "openvino.model_cache=false"] * (provider == "openvino")
-    )
-    result = plan(parse_choice(provider, options), ort.get_available_providers(), Path(tempfile.gettempdir()))
+ENGINE_OPTIONS = {  # engine name -> (provider, options), all through the runtime's options table
+    "cpu": ("cpu", []),
+    "openvino": ("openvino", ["openvino.model_cache=false"]),
+    "cuda": ("cuda", []),
+    "tensorrt fp32": ("tensorrt", ["tensorrt.fp16=false"]),
+    "tensorrt fp16": ("tensorrt", ["tensorrt.fp16=true"]),
+}
+ENGINE_NEEDS = {"openvino": OPENVINO, "cuda": "CUDAExecutionProvider", "tensorrt fp32": "TensorrtExecutionProvider"}
+ENGINE_NEEDS["tensorrt fp16"] = ENGINE_NEEDS["tensorrt fp32"]
+
+
+def provider_list(engine: str, threads: int, cache: Path) -> tuple[list, dict]:
+    """The runtime's own provider plan for one engine of `ENGINE_OPTIONS` on `threads` CPU threads."""
+    provider, options = ENGINE_OPTIONS[engine]
+    options = [*options, f"cpu.threads={threads}"]
+    if provider == "openvino":
+        options.append(f"openvino.threads={threads}")
+    result = plan(parse_choice(provider, options), ort.get_available_providers(), cache)
+    for folder in result.cache_dirs:
+        folder.mkdir(parents=True, exist_ok=True)
     return [(name, opts) if opts else name for name, opts in result.providers], result.session_config
 
 
 def onnx_runners(
-    folder: Path, threads: int, feeds: dict[str, dict[str, np.ndarray]], provider: str = "cpu"
+    folder: Path, threads: int, feeds: dict[str, dict[str, np.ndarray]], engine: str = "cpu"
 ) -> dict[str, Callable[[], object]]:
-    providers, config = provider_list(provider, threads)
+    providers, config = provider_list(engine, threads, folder.parent / "engine-cache" / folder.name)
     options = session_options(threads, config)
     runners = {}
     for role in (ENCODER, DECODER, POINT_HEAD):
         session = ort.InferenceSession(str(folder / f"{role}.onnx"), options, providers=providers)
         wanted = providers[0] if isinstance(providers[0], str) else providers[0][0]
         if session.get_providers()[0] != wanted:
-            raise SystemExit(f"{role} did not start on {provider}: {session.get_providers()}")
+            raise SystemExit(f"{role} did not start on {engine}: {session.get_providers()}")
         runners[role] = lambda session=session, feed=feeds[role]: session.run(None, feed)
     return runners
 
 
 def provider_engines(root: Path, threads: int, feeds: dict) -> dict[str, dict[str, Callable[[], object]]]:
+    """onnxruntime on the CPU provider, fp32 and int8, and each accelerator provider this build has.
+
+    OpenVINO runs both exports; CUDA and TensorRT (fp32 and fp16 builds) run the fp32 export.
+    """
+    available = ort.get_available_providers()
     engines = {}
-    with_openvino = OPENVINO in ort.get_available_providers()
     for precision in ("fp32", "int8"):
         engines[f"onnxruntime {precision}"] = onnx_runners(root / precision, threads, feeds)
-        if with_openvino:
-            engines[f"openvino {precision}"] = onnx_runners(root / precision, threads, feeds, "openvino")
+        for engine in ENGINE_NEEDS:
+            if ENGINE_NEEDS[engine] in available and (engine == "openvino" or precision == "fp32"):
+                name = f"{engine} {precision}" if engine in ("openvino", "cuda") else engine
+                engines[name] = onnx_runners(root / precision, threads, feeds, engine)
     return engines
 
 
