@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vista_edge.frontend import PairResult
+from vista_edge.spill import Spilled, resolve
 
 MIN_WEIGHT = 1e-6
 
@@ -65,13 +66,24 @@ class NodeMaps:
 
 @dataclass
 class ViewRecord:
-    """What the graph keeps per view: its node ids, first and best node, their maps."""
+    """What the graph keeps per view: its node ids, first and best node, their maps.
+
+    A retired view's maps are `Spilled` (on disk, `vista_edge.spill`): read them with
+    `first_maps()` / `best_maps()`; `best_mean_conf` stays in memory for the best-node test.
+    """
 
     nodes: list[int] = field(default_factory=list)
     partners: list[int] = field(default_factory=list)
-    first: NodeMaps | None = None
+    first: NodeMaps | Spilled | None = None
     best_node: int = -1
-    best: NodeMaps | None = None
+    best: NodeMaps | Spilled | None = None
+    best_mean_conf: float = -np.inf
+
+    def first_maps(self) -> NodeMaps | None:
+        return resolve(self.first)
+
+    def best_maps(self) -> NodeMaps | None:
+        return resolve(self.best)
 
 
 def sim3_scale(s: float) -> np.ndarray:
@@ -166,7 +178,7 @@ class ViewGraph:
         view = len(self.views) - 1
         settled = [v for v in self._unsettled_views if v < view - self.intrinsics_window]
         for old_view in settled:
-            self.views[old_view].best.intrinsics()
+            self.views[old_view].best_maps().intrinsics()
             self._unsettled_views.discard(old_view)
         return view
 
@@ -212,7 +224,7 @@ class ViewGraph:
         conf = np.ascontiguousarray(conf)
         mean_conf = float(np.vdot(conf.ravel(), _ones(conf.size, conf.dtype))) / conf.size
         # strictly greater: on ties the earlier node stays best, as the official view_to_best_node
-        is_best = mean_conf > (record.best.mean_conf if record.best is not None else -np.inf)
+        is_best = mean_conf > record.best_mean_conf
         scratch = self._scratch(depth.shape, np.result_type(depth, conf))
         if record.first is None or is_best:
             depth = np.array(depth, order="C")  # kept: its own copy, not a view into the pass's pointmap
@@ -226,7 +238,7 @@ class ViewGraph:
             record.first = maps
             self.node_poses.append(np.eye(4))
         else:
-            first = record.first
+            first = record.first_maps()
             scale, scale_conf = depth_scale(maps.depth, maps.conf, first.depth, first.conf, scratch[:2])
             self.node_poses.append(self.node_poses[record.nodes[0]] @ sim3_scale(scale))
             self._pending_edges.append(("scale", node, record.nodes[0], scale, scale_conf))
@@ -235,6 +247,7 @@ class ViewGraph:
         if is_best:
             record.best_node = node
             record.best = dataclasses.replace(maps, intrinsics=shared_K)
+            record.best_mean_conf = mean_conf
             self._unsettled_views.add(view)
         return node
 

@@ -27,7 +27,7 @@ from vista_edge import json_safe
 from vista_edge.errors import OutputError
 from vista_edge.formats.tum import write_tum
 from vista_edge.output_folder import describe_os_error
-from vista_edge.pointcloud import world_points, write_ply
+from vista_edge.pointcloud import write_keyframes_ply
 from vista_edge.staging import publish, staged_folder
 from vista_edge.trajectory import Trajectory
 
@@ -55,14 +55,24 @@ class RunResults:
     summary: Mapping[str, Any] = field(default_factory=dict)
 
 
-def collect_results(slam: Any, view_names: list[str], summary: Mapping[str, Any]) -> RunResults:
-    """Gather a `vista_edge.slam.Slam`'s keyframes into arrays (views without a node: zeros)."""
+def collect_results(
+    slam: Any,
+    view_names: list[str],
+    summary: Mapping[str, Any],
+    allocate: Callable[[tuple[int, ...], Any], np.ndarray] | None = None,
+) -> RunResults:
+    """Gather a `vista_edge.slam.Slam`'s keyframes into arrays (views without a node: zeros).
+
+    `allocate(shape, dtype)` makes the three per-pixel stacks (default: zeroed RAM); a long live
+    flight passes `Spill.scratch`, so they are built in memory-mapped files instead.
+    """
     n = slam.keyframe_count
     size = (IMAGE_SIZE, IMAGE_SIZE)
-    depths = np.zeros((n, *size), np.float32)
-    confs = np.zeros((n, *size), np.float32)
+    allocate = allocate or np.zeros
+    depths = allocate((n, *size), np.float32)
+    confs = allocate((n, *size), np.float32)
     intrinsics = np.tile(np.eye(3, dtype=np.float32), (n, 1, 1))
-    images = np.zeros((n, *size, 3), np.uint8)
+    images = allocate((n, *size, 3), np.uint8)
     poses = np.tile(np.eye(4), (n, 1, 1))
     scales = np.ones((n, 1), np.float32)
     timestamps = np.zeros(n)
@@ -150,7 +160,7 @@ def _writers(results: RunResults) -> dict[str, Callable[[IO[bytes]], None]]:
         writers["trajectory.png"] = lambda f: f.write(plot)
     writers["depths.npy"] = lambda f: np.save(f, results.depths.astype(np.float32))
     writers["confs.npz"] = lambda f: np.savez(f, confs=results.confs.astype(np.float32), thres=results.point_conf_thres)
-    writers["pointcloud.ply"] = lambda f: write_ply(f, *_points(results))
+    writers["pointcloud.ply"] = lambda f: _write_points(f, results)
     return {name: writers[name] for name in (*SMALL_FILES, *LARGE_FILES) if name in writers}
 
 
@@ -173,8 +183,9 @@ def _write_all(
     return written, failed
 
 
-def _points(results: RunResults) -> tuple[np.ndarray, np.ndarray]:
-    return world_points(
+def _write_points(handle: IO[bytes], results: RunResults) -> None:
+    write_keyframes_ply(
+        handle,
         results.depths,
         results.scales,
         results.intrinsics.astype(np.float64),

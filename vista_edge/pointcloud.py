@@ -19,6 +19,25 @@ def backproject(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     return np.stack([x * depth, y * depth, depth], axis=-1)
 
 
+def keyframe_points(
+    depth: np.ndarray,
+    scale: np.ndarray,
+    K: np.ndarray,
+    world_T_cam: np.ndarray,
+    conf: np.ndarray,
+    image_rgb: np.ndarray,
+    conf_thres: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One keyframe's points with conf > conf_thres, in the world: (M, 3) float32 xyz, (M, 3) uint8 rgb.
+
+    Depth is scaled by the keyframe's Sim(3) scale, then moved by its [R | t] (official pointcloud.ply).
+    """
+    keep = np.asarray(conf) > conf_thres
+    local = backproject(np.asarray(depth) * float(np.ravel(scale)[0]), K)[keep]
+    xyz = local @ world_T_cam[:3, :3].T + world_T_cam[:3, 3]
+    return xyz.astype(np.float32), np.asarray(image_rgb)[keep].astype(np.uint8)
+
+
 def world_points(
     depths: np.ndarray,
     scales: np.ndarray,
@@ -28,37 +47,56 @@ def world_points(
     images_rgb: np.ndarray,
     conf_thres: float,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Every keyframe's points with conf > conf_thres, in the world: (M, 3) float32 xyz, (M, 3) uint8 rgb.
-
-    Depth is scaled by the keyframe's Sim(3) scale, then moved by its [R | t] (official pointcloud.ply).
-    """
-    xyz_parts, rgb_parts = [], []
-    for depth, scale, K, pose, conf, image in zip(
-        depths, scales, intrinsics, world_T_cam, confs, images_rgb, strict=True
-    ):
-        keep = conf > conf_thres
-        local = backproject(depth * float(np.ravel(scale)[0]), K)[keep]
-        xyz_parts.append(local @ pose[:3, :3].T + pose[:3, 3])
-        rgb_parts.append(image[keep])
-    if not xyz_parts:
+    """Every keyframe's `keyframe_points`, concatenated."""
+    parts = [
+        keyframe_points(*keyframe, conf_thres)
+        for keyframe in zip(depths, scales, intrinsics, world_T_cam, confs, images_rgb, strict=True)
+    ]
+    if not parts:
         return np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint8)
-    return np.concatenate(xyz_parts).astype(np.float32), np.concatenate(rgb_parts).astype(np.uint8)
+    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+
+VERTEX = np.dtype([("xyz", "<f4", 3), ("rgb", "u1", 3)])
+
+
+def ply_header(count: int) -> bytes:
+    return (
+        "ply\nformat binary_little_endian 1.0\n"
+        f"element vertex {count}\n"
+        "property float x\nproperty float y\nproperty float z\n"
+        "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
+    ).encode("ascii")
+
+
+def ply_vertices(xyz: np.ndarray, rgb: np.ndarray) -> bytes:
+    table = np.empty(len(xyz), dtype=VERTEX)
+    table["xyz"] = xyz
+    table["rgb"] = rgb
+    return table.tobytes()
 
 
 def write_ply(handle: BinaryIO, xyz: np.ndarray, rgb: np.ndarray) -> None:
     """Binary little-endian PLY with float x, y, z and uchar red, green, blue per vertex."""
-    header = (
-        "ply\nformat binary_little_endian 1.0\n"
-        f"element vertex {len(xyz)}\n"
-        "property float x\nproperty float y\nproperty float z\n"
-        "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
-    )
-    vertex = np.dtype([("xyz", "<f4", 3), ("rgb", "u1", 3)])
-    table = np.empty(len(xyz), dtype=vertex)
-    table["xyz"] = xyz
-    table["rgb"] = rgb
-    handle.write(header.encode("ascii"))
-    handle.write(table.tobytes())
+    handle.write(ply_header(len(xyz)))
+    handle.write(ply_vertices(xyz, rgb))
+
+
+def write_keyframes_ply(
+    handle: BinaryIO,
+    depths: np.ndarray,
+    scales: np.ndarray,
+    intrinsics: np.ndarray,
+    world_T_cam: np.ndarray,
+    confs: np.ndarray,
+    images_rgb: np.ndarray,
+    conf_thres: float,
+) -> None:
+    """The same file as `write_ply(handle, *world_points(...))`, one keyframe at a time (flat memory)."""
+    count = sum(int(np.count_nonzero(np.asarray(conf) > conf_thres)) for conf in confs)
+    handle.write(ply_header(count))
+    for keyframe in zip(depths, scales, intrinsics, world_T_cam, confs, images_rgb, strict=True):
+        handle.write(ply_vertices(*keyframe_points(*keyframe, conf_thres)))
 
 
 def read_ply(handle: BinaryIO) -> tuple[np.ndarray, np.ndarray]:
@@ -72,5 +110,5 @@ def read_ply(handle: BinaryIO) -> tuple[np.ndarray, np.ndarray]:
             count = int(line.split()[2])
         if line.strip() == b"end_header":
             break
-    table = np.frombuffer(handle.read(), dtype=np.dtype([("xyz", "<f4", 3), ("rgb", "u1", 3)]), count=count)
+    table = np.frombuffer(handle.read(), dtype=VERTEX, count=count)
     return table["xyz"].copy(), table["rgb"].copy()

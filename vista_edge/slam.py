@@ -41,9 +41,11 @@ from vista_edge.keyframes import FlowKeyframer, Keyframer, StrideKeyframer
 from vista_edge.mapping import ViewGraph, split_sim3
 from vista_edge.pgo_worker import PgoScheduler
 from vista_edge.preprocess import crop_resize, grey
+from vista_edge.spill import Spill, resolve
 from vista_edge.stage_timer import STAGES, StageTimer
 
 log = logging.getLogger("vista_edge.slam")
+ACTIVE_VIEWS = 60  # keyframes kept in RAM with a spill: the deferred work, the PGO window and the tracker's
 
 
 @dataclass(frozen=True)
@@ -124,7 +126,9 @@ class Slam:
     `total_frames` (recorded input) lets `stride` keyframing cap at `max_view_num` as the
     official does. `retrieval` replaces the loop retrieval chosen by `vocab_path`. `live`: see
     the module docstring (anchor pass first, deferred units, no cap); `background_pgo` runs
-    every PGO in a worker thread. `stream_pgo_every` adds a windowed PGO over the last
+    every PGO in a worker thread. With a `spill`, keyframes older than the newest
+    `active_views` move their arrays into it (`vista_edge.spill`): memory stays flat however
+    long the flight. `stream_pgo_every` adds a windowed PGO over the last
     2 x that many keyframes every that many keyframes (live: the poses tracking anchors to are
     optimised ones, not a chain of raw passes between the official `pgo_every` runs).
     """
@@ -139,10 +143,16 @@ class Slam:
         live: bool = False,
         background_pgo: bool = False,
         stream_pgo_every: int | None = None,
+        spill: Spill | None = None,
+        active_views: int = ACTIVE_VIEWS,
     ) -> None:
         self.config = coerce_config(config)
         self.live = live
         self.stream_pgo_every = stream_pgo_every
+        self.spill = spill
+        self.active_views = active_views
+        self._retired = 0  # views below this index live in `spill`
+        self._nodes_seen = 0
         self.frontend = frontend
         self.timer = StageTimer()
         self.keyframer = self._make_keyframer(total_frames)
@@ -313,7 +323,31 @@ class Slam:
             window = 2 * self.stream_pgo_every
             self._deferred.append((i, "pgo", functools.partial(self._optimize, full=False, window=window)))
         self._advance_complete()
+        self._retire()
         return i
+
+    def _retire(self) -> None:
+        """Move the arrays of keyframes beyond the active window into the spill (also of old views a loop touched)."""
+        if self.spill is None:
+            return
+        limit = self.graph.view_count - self.active_views
+        touched = {v for v in self.graph.node_views[self._nodes_seen :] if v < self._retired}
+        self._nodes_seen = len(self.graph.node_views)
+        for view in [*sorted(touched), *range(self._retired, max(limit, self._retired))]:
+            self._spill_view(view)
+        self._retired = max(self._retired, limit)
+
+    def _spill_view(self, view: int) -> None:
+        keep = self.spill.keep
+        self._encoded[view] = keep(self._encoded[view])
+        self._images[view], self._greys[view] = keep(self._images[view]), keep(self._greys[view])
+        record = self.graph.views[view]
+        best = record.best_maps()
+        if best is not None and best.intrinsics is not None:
+            best.intrinsics()  # estimated now: the pass's pointmaps it holds are freed
+        same = record.first is record.best
+        record.first = keep(record.first) if record.first is not None else None
+        record.best = record.first if same else (keep(record.best) if record.best is not None else None)
 
     def _close_loops(self, i: int, grey_view: np.ndarray, encoded: EncodedView) -> None:
         with self.timer.stage("loop_detection"):
@@ -328,7 +362,7 @@ class Slam:
         threshold = self.config.rel_pose_thres
         with self.timer.stage("decoder"):
             pair = self.frontend.associate(
-                self._encoded[i], self._encoded[j], min_pose_conf=None if adjacent else threshold
+                resolve(self._encoded[i]), resolve(self._encoded[j]), min_pose_conf=None if adjacent else threshold
             )
         is_loop = i - j > self.config.neighbor_edge_num
         self._last_pass_conf = float(pair.conf_ij)
@@ -418,13 +452,13 @@ class Slam:
     def keyframe(self, view_id: int) -> Keyframe:
         """Everything known about keyframe `view_id` (0-based, in order of arrival)."""
         record = self.graph.views[view_id]
-        best = record.best
+        best = record.best_maps()
         return Keyframe(
             view_id=view_id,
             frame_index=self._frame_indices[view_id],
             timestamp=self._timestamps[view_id],
-            image_rgb=self._images[view_id],
-            grey=self._greys[view_id],
+            image_rgb=resolve(self._images[view_id]),
+            grey=resolve(self._greys[view_id]),
             depth=None if best is None else best.depth,
             conf=None if best is None else best.conf,
             K=None if best is None else best.K,

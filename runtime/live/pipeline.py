@@ -75,6 +75,11 @@ class ShedLoad:
     def backlog(self) -> int:
         return self.backend.backlog
 
+    def wants_frame(self, urgent: bool) -> bool:
+        """A new frame (an anchor) before queued work: when idle, or when tracking needs one and the
+        queue is within bounds — loop searches and PGOs are not shed, so past the bound they run first."""
+        return self.backlog == 0 or (urgent and self.backlog <= self.max_units)
+
     def take_frame(self, frame: Any) -> Any:
         snapshot = self.backend.take_frame(frame)
         self.backend.slam.shed_deferred_passes(self.max_units)
@@ -113,8 +118,18 @@ class SlamJob:
             from runtime.inputs import open_frontend
 
             frontend = open_frontend(self.model, threads=keyframe_threads(), providers=self.providers)
+        from vista_edge.spill import Spill
+        from vista_edge.staging import staging_prefix
+
+        output = Path(self.output).absolute()
+        spill = Spill(output.parent, staging_prefix(output) + "keyframes-")  # a kill -9 leftover goes next run
         slam = Slam(
-            frontend, live_config(self.config), live=True, background_pgo=True, stream_pgo_every=STREAM_PGO_EVERY
+            frontend,
+            live_config(self.config),
+            live=True,
+            background_pgo=True,
+            stream_pgo_every=STREAM_PGO_EVERY,
+            spill=spill,
         )
         return ShedLoad(SlamBackend(slam))
 

@@ -8,7 +8,8 @@ works in priority order:
 
 1. an **anchor** — a new frame through the keyframe rule and, if it is a keyframe, its encoding
    and its pass with the newest keyframe, published at once as a `MapSnapshot` — whenever it
-   has no queued work, or the frame loop says tracking needs a new keyframe (`urgent`);
+   has no queued work, or the frame loop says tracking needs a new keyframe (`urgent`) and the
+   queue is within its bound (`wants_frame`);
 2. otherwise one queued unit (another neighbour pass, a loop search, a PGO).
 
 The child asks for a frame (`WANT`) only when it is about to take one, and the parent's
@@ -58,6 +59,8 @@ FRAME, STOP, SHORTEN, URGENT, WANT, READY, UPDATE, ERROR, FINISHED, PHASE, GO = 
     "go",
 )
 PARENT_CHECK_S = 1.0
+M_MMAP_THRESHOLD = -3  # glibc mallopt parameter
+MMAP_THRESHOLD_BYTES = 128 * 1024
 START_TIMEOUT_S = 300.0  # loading a full-size model on a slow robot
 FINISH_TIMEOUT_S = 600.0  # the final PGO and write of a long flight
 PHASE_WAIT_S = HOLD_MAX_S + 30.0  # the parent may hold a phase for the fault harness
@@ -203,15 +206,31 @@ def _watch_parent(parent: int) -> None:
             os._exit(0)
 
 
+def _fixed_mmap_threshold() -> None:
+    """Keep glibc returning freed keyframe-sized blocks to the OS (flat memory on long flights).
+
+    glibc raises its mmap threshold after every freed large block, so later frames and maps
+    (~0.2 MB each) come from the heap, whose fragments it never gives back; a fixed threshold
+    keeps them in their own mappings. A no-op where there is no glibc.
+    """
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6").mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES)
+    except (OSError, AttributeError):
+        pass
+
+
 def _child_main(conn: Any, job: KeyframeJob, parent: int) -> None:
     _ignore_stops()
+    _fixed_mmap_threshold()
     threading.Thread(target=_watch_parent, args=(parent,), name="keyframe-parent", daemon=True).start()
     try:
         backend = job.build()
         inbox = _Inbox(conn)
         conn.send((READY, None))
         while not inbox.stopping.is_set():
-            if backend.backlog == 0 or inbox.urgent:
+            if backend.wants_frame(inbox.urgent):
                 frame = inbox.want_frame()
                 snapshot = None if frame is None else backend.take_frame(frame)
             else:

@@ -1,0 +1,65 @@
+"""Keyframe data moved out of RAM into files, so a flight of any length has flat memory.
+
+A live run retires keyframes older than its active window: their image, grey view, encoding and
+depth / confidence maps are written once to a file each and replaced by a `Spilled` handle. Code
+that needs one later — a loop pass with an old keyframe, its scale edge, the final output
+folder — calls `resolve()`, which reads it back for that use only: nothing of a retired keyframe
+stays resident.
+"""
+
+from __future__ import annotations
+
+import pickle
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+class Spilled:
+    """A value written to disk; `load()` reads it back (a fresh copy each time)."""
+
+    __slots__ = ("path",)
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def load(self) -> Any:
+        with self.path.open("rb") as handle:
+            return pickle.load(handle)
+
+
+def resolve(value: Any) -> Any:
+    """`value`, read back from disk first if it was spilled."""
+    return value.load() if isinstance(value, Spilled) else value
+
+
+class Spill:
+    """A folder of spilled values (created beside the run's output folder, removed by `close`)."""
+
+    def __init__(self, beside: Path, prefix: str) -> None:
+        beside.mkdir(parents=True, exist_ok=True)
+        self.folder = Path(tempfile.mkdtemp(prefix=prefix, dir=beside))
+        self._count = 0
+
+    def _path(self, suffix: str) -> Path:
+        self._count += 1
+        return self.folder / f"{self._count}{suffix}"
+
+    def keep(self, value: Any) -> Spilled:
+        """`value` written to disk once; its handle (a handle is returned as is)."""
+        if isinstance(value, Spilled):
+            return value
+        path = self._path(".pickle")
+        with path.open("wb") as handle:
+            pickle.dump(value, handle, protocol=pickle.HIGHEST_PROTOCOL)
+        return Spilled(path)
+
+    def scratch(self, shape: tuple[int, ...], dtype: Any) -> np.ndarray:
+        """A writable zero-filled memory-mapped array (large output arrays built without RAM)."""
+        return np.lib.format.open_memmap(self._path(".npy"), mode="w+", dtype=dtype, shape=shape)
+
+    def close(self) -> None:
+        shutil.rmtree(self.folder, ignore_errors=True)
