@@ -229,3 +229,41 @@ def test_missing_camera_is_one_error_line_and_exit_2(tmp_path):
         "`v4l2-ctl --list-devices`"
     ]
     assert "Traceback" not in result.stderr
+
+
+def test_cli_frontend_factory_runs_the_users_frontend_and_stamps_poses_with_the_recording_clock(tmp_path):
+    """`--frontend-factory module:callable` through the real entry point; live_poses.tum is in recording time."""
+    folder = render_sequence("loop2")
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "runtime.cli", "--tum", str(folder), "--realtime", "--duration", "6"]
+    command += ["--frontend-factory", "live_factories:loop2_oracle", "--udp-json", f"127.0.0.1:{free_udp_port()}"]
+    command += ["-q", "-o", str(out)]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(REPO / "tests")])}
+    result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, env=env, timeout=180)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((out / "live_summary.json").read_text())
+    assert summary["tracked"] >= 0.8 * summary["frames"] > 60 and summary["keyframes"] >= 10
+    recorded = {
+        round(float(line.split()[0]), 4) for line in (folder / "rgb.txt").read_text().splitlines() if line[0] != "#"
+    }
+    stamps = np.loadtxt(out / "live_poses.tum")[:, 0]
+    assert len(stamps) == summary["tracked"] and {round(float(s), 4) for s in stamps} <= recorded
+    assert summary["accuracy"]["stream_pairs"] == len(stamps)  # evaluated against the recording's ground truth
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("live_factories", "use package.module:callable"),
+        ("no_such_module:f", "cannot import"),
+        ("live_factories:not_callable", "no callable"),
+    ],
+)
+def test_a_bad_frontend_factory_is_one_line_and_exit_2(tmp_path, spec, message):
+    command = [sys.executable, "-m", "runtime.cli", "--tum", str(REPO / "samples" / "loop2_short"), "--realtime"]
+    command += ["--frontend-factory", spec, "--udp-json", "127.0.0.1:9", "-q", "-o", str(tmp_path / "out")]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(REPO / "tests")])}
+    result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, env=env, timeout=120)
+    assert result.returncode == 2, result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert message in lines[-1] and "Traceback" not in result.stderr

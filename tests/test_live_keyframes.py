@@ -43,7 +43,7 @@ def test_anchor_poses_are_sim3_and_the_snapshot_carries_the_newest_keyframes():
     assert sorted(last.world_T_keyframes) == list(range(3, 11))  # the newest 8
 
 
-def test_live_mode_has_no_keyframe_cap():
+def test_live_mode_has_no_keyframe_cap(caplog):
     """Past max_view_num a live run keeps making keyframes (the official cap stops a recorded run)."""
     backend = ShedLoad(live_backend(30, max_view_num=10))
     anchors = 0
@@ -53,6 +53,7 @@ def test_live_mode_has_no_keyframe_cap():
         while backend.backlog:
             backend.run_deferred()
     assert anchors == 28 and backend.slam.keyframe_count == 29
+    assert "max_view_num" not in caplog.text and "stride mode" not in caplog.text
 
 
 def test_a_user_yaml_starts_from_the_live_preset(tmp_path):
