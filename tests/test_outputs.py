@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vista_edge.outputs import RunResults, write_output_folder
-from vista_edge.pointcloud import backproject, read_ply, world_points, write_ply
+from vista_edge.pointcloud import backproject, keyframe_points, read_ply, write_ply
 
 K = np.array([[200.0, 0, 112], [0, 210.0, 112], [0, 0, 1]])
 
@@ -22,15 +22,15 @@ def test_backprojection_projects_back_to_its_pixel(depth: float, u: int, v: int)
     assert np.allclose(projected[:2] / projected[2], [u, v]) and np.isclose(points[v, u, 2], depth)
 
 
-def test_world_points_filter_scale_and_move() -> None:
-    depth = np.full((1, 224, 224), 2.0)
-    conf = np.full((1, 224, 224), 1.0)
-    conf[0, 112, 112] = 9.0
+def test_keyframe_points_filter_scale_and_move() -> None:
+    depth = np.full((224, 224), 2.0)
+    conf = np.full((224, 224), 1.0)
+    conf[112, 112] = 9.0
     pose = np.eye(4)
     pose[:3, 3] = [1, 2, 3]
-    image = np.zeros((1, 224, 224, 3), np.uint8)
-    image[0, 112, 112] = [10, 20, 30]
-    xyz, rgb = world_points(depth, np.array([[1.5]]), K[None], pose[None], conf, image, 4.2)
+    image = np.zeros((224, 224, 3), np.uint8)
+    image[112, 112] = [10, 20, 30]
+    xyz, rgb = keyframe_points(depth, np.array([1.5]), K, pose, conf, image, 4.2)
     assert np.allclose(xyz, [[1, 2, 6]]) and np.array_equal(rgb, [[10, 20, 30]])
 
 

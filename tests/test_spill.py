@@ -8,7 +8,7 @@ import numpy as np
 from test_slam_graph import ExactFrontend, frames
 
 from vista_edge.outputs import collect_results
-from vista_edge.pointcloud import world_points, write_keyframes_ply, write_ply
+from vista_edge.pointcloud import keyframe_points, write_keyframes_ply, write_ply
 from vista_edge.slam import Slam
 from vista_edge.spill import Spill, Spilled, resolve
 
@@ -60,6 +60,7 @@ def test_streamed_ply_is_the_same_file():
     poses[:, :3, 3] = rng.normal(size=(n, 3))
     scales = rng.uniform(0.5, 2, (n, 1))
     whole, streamed = io.BytesIO(), io.BytesIO()
-    write_ply(whole, *world_points(depths, scales, K, poses, confs, images, 4.2))
+    parts = [keyframe_points(*keyframe, 4.2) for keyframe in zip(depths, scales, K, poses, confs, images, strict=True)]
+    write_ply(whole, np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
     write_keyframes_ply(streamed, depths, scales, K, poses, confs, images, 4.2)
     assert whole.getvalue() == streamed.getvalue() and len(whole.getvalue()) > 1000

@@ -38,25 +38,6 @@ def keyframe_points(
     return xyz.astype(np.float32), np.asarray(image_rgb)[keep].astype(np.uint8)
 
 
-def world_points(
-    depths: np.ndarray,
-    scales: np.ndarray,
-    intrinsics: np.ndarray,
-    world_T_cam: np.ndarray,
-    confs: np.ndarray,
-    images_rgb: np.ndarray,
-    conf_thres: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Every keyframe's `keyframe_points`, concatenated."""
-    parts = [
-        keyframe_points(*keyframe, conf_thres)
-        for keyframe in zip(depths, scales, intrinsics, world_T_cam, confs, images_rgb, strict=True)
-    ]
-    if not parts:
-        return np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint8)
-    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
-
-
 VERTEX = np.dtype([("xyz", "<f4", 3), ("rgb", "u1", 3)])
 
 
@@ -92,7 +73,7 @@ def write_keyframes_ply(
     images_rgb: np.ndarray,
     conf_thres: float,
 ) -> None:
-    """The same file as `write_ply(handle, *world_points(...))`, one keyframe at a time (flat memory)."""
+    """Every keyframe's `keyframe_points` as one PLY, written one keyframe at a time (flat memory)."""
     count = sum(int(np.count_nonzero(np.asarray(conf) > conf_thres)) for conf in confs)
     handle.write(ply_header(count))
     for keyframe in zip(depths, scales, intrinsics, world_T_cam, confs, images_rgb, strict=True):
