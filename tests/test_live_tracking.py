@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from oracle_frontend import EDGE_TRIM, render_sequence
 
-from runtime.live.tracking import FrameTracker, KeyframeAnchor, transform_pose
+from runtime.live.anchor import KeyframeAnchor, transform_pose
+from runtime.live.tracking import FrameTracker
 from vista_edge.geometry import so3
 from vista_edge.preprocess import crop_resize, grey
 

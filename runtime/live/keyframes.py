@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from runtime.live.anchor import KeyframeAnchor
 from runtime.live.scale import ScaleParams, depth_to_view, stereo_ratio
-from runtime.live.tracking import KeyframeAnchor
 from runtime.sources.base import Frame
 
 POSE_WINDOW = 8  # keyframes whose poses every snapshot carries (the tracker keeps fewer)

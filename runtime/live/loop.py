@@ -18,11 +18,12 @@ from typing import Protocol
 
 import numpy as np
 
+from runtime.live.anchor import KeyframeAnchor, TrackResult, transform_pose
 from runtime.live.frames import LocalFrame, Mounting, level_rotation, roll_pitch_from_accel
 from runtime.live.keyframes import MapSnapshot
 from runtime.live.pose_stream import Event, PoseStream
 from runtime.live.scale import MetricScale, range_ratio
-from runtime.live.tracking import FrameTracker, KeyframeAnchor, TrackResult, transform_pose
+from runtime.live.tracking import FrameTracker
 from runtime.outputs.mavlink import FlightControllerState
 from runtime.outputs.sample import PoseSample, PoseSink
 from runtime.sources.base import Frame

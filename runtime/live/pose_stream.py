@@ -27,8 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from runtime.live.anchor import TrackResult
 from runtime.live.frames import quat_wxyz
-from runtime.live.tracking import TrackResult
 from runtime.outputs.sample import QUALITY_LOST, PoseSample
 from vista_edge.geometry import so3
 

@@ -22,50 +22,21 @@ half a second or more after its frame was captured. The tracker bridges that gap
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
+from runtime.live.anchor import KeyframeAnchor, TrackResult, lift, pixels, split_sim3, transform_pose, valid_mask
 from runtime.live.frames import invert_rigid, rigid
 from runtime.live.relocalise import OrbMatcher
+from runtime.live.track_store import Candidates, MapPoints
+from runtime.live.triangulation import midpoints, rays
 from vista_edge.frontend import IMAGE_SIZE
 from vista_edge.geometry import so3
 
 MAX_EXTRAPOLATION = 10.0  # frames' worth of constant-velocity prediction after a stall
 MIN_IN_FRONT = 0.9  # fraction of PnP inliers that must lie in front of the camera
-
-
-@dataclass(frozen=True)
-class KeyframeAnchor:
-    """What tracking needs of one keyframe.
-
-    `grey` (224, 224) uint8 network view; `depth` (224, 224) z-depth in its pass's units;
-    `conf` (224, 224) >= 1; `K` (3, 3) of the 224 view; `world_T_cam` its Sim(3) pose
-    ([[s R, t], [0, 1]], pass units -> world); `capture_ns` when its frame was captured and
-    `chosen_ns` when the keyframe process took it (host monotonic clock); `pose_conf` the
-    network's confidence in the pass that placed it (below `trusted_pose_conf`, tracking's own
-    pose of that frame places it instead).
-    """
-
-    keyframe_id: int
-    grey: np.ndarray
-    depth: np.ndarray
-    conf: np.ndarray
-    K: np.ndarray
-    world_T_cam: np.ndarray
-    capture_ns: int
-    chosen_ns: int = 0
-    pose_conf: float = 1.0
-
-    def __post_init__(self) -> None:
-        size = (IMAGE_SIZE, IMAGE_SIZE)
-        if self.grey.shape != size or self.grey.dtype != np.uint8:
-            raise ValueError(f"KeyframeAnchor.grey must be {size} uint8, got {self.grey.shape} {self.grey.dtype}")
-        if self.depth.shape != size or self.conf.shape != size:
-            raise ValueError(f"KeyframeAnchor depth and conf must be {size}")
-        if self.K.shape != (3, 3) or self.world_T_cam.shape != (4, 4):
-            raise ValueError("KeyframeAnchor needs a (3, 3) K and a (4, 4) world_T_cam")
 
 
 @dataclass(frozen=True)
@@ -95,123 +66,6 @@ class TrackerParams:
     anchor_min_points: int = 20  # an anchor that lifts fewer tracks than this does not lead the map
 
 
-@dataclass(frozen=True)
-class TrackResult:
-    """One frame's tracking outcome; `world_T_cam` (SE(3), world units) is None when lost.
-
-    `reprojection_px` is the inliers' RMS error, `median_depth` their depth in world units,
-    `mean_conf` the keyframe confidence at the inliers — inputs of the pose covariance.
-    `anchored` counts inliers from keyframe pointmaps (the rest were triangulated).
-    """
-
-    keyframe_id: int
-    world_T_cam: np.ndarray | None
-    tracked: int
-    inliers: int
-    quality: int
-    reprojection_px: float
-    median_depth: float
-    mean_conf: float
-    focal_px: float
-    anchored: int = 0
-
-    @property
-    def lost(self) -> bool:
-        return self.world_T_cam is None
-
-
-def split_sim3(world_T: np.ndarray) -> tuple[np.ndarray, float]:
-    """Sim(3) -> (SE(3), scale)."""
-    scale = float(np.cbrt(np.linalg.det(world_T[:3, :3])))
-    return rigid(world_T[:3, :3] / scale, world_T[:3, 3]), scale
-
-
-def transform_pose(correction: np.ndarray, world_T_cam: np.ndarray) -> np.ndarray:
-    """A rigid camera pose carried by a Sim(3) world correction: its centre mapped, its axes rotated."""
-    rotation, scale = split_sim3(correction)
-    return rigid(
-        rotation[:3, :3] @ world_T_cam[:3, :3], scale * rotation[:3, :3] @ world_T_cam[:3, 3] + correction[:3, 3]
-    )
-
-
-def valid_mask(anchor: KeyframeAnchor, quantile: float) -> np.ndarray:
-    """Pixels with valid depth and confidence above the `quantile` of the valid ones."""
-    valid = np.isfinite(anchor.depth) & (anchor.depth > 0) & np.isfinite(anchor.conf)
-    if not valid.any():
-        return valid
-    return valid & (anchor.conf >= np.quantile(anchor.conf[valid], quantile))
-
-
-def lift(anchor: KeyframeAnchor, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Keyframe pixels (N, 2) -> points (N, 3) in its camera frame (pass units) and confidences (N,)."""
-    cols = np.clip(np.round(uv[:, 0]).astype(int), 0, IMAGE_SIZE - 1)
-    rows = np.clip(np.round(uv[:, 1]).astype(int), 0, IMAGE_SIZE - 1)
-    z = anchor.depth[rows, cols].astype(np.float64)
-    fx, fy, cx, cy = anchor.K[0, 0], anchor.K[1, 1], anchor.K[0, 2], anchor.K[1, 2]
-    # The depth belongs to integer pixel indices (the pass's convention), so lift those.
-    points = np.stack([(cols - cx) / fx * z, (rows - cy) / fy * z, z], axis=1)
-    return points, anchor.conf[rows, cols].astype(np.float64)
-
-
-@dataclass
-class _Points:
-    """Map points: host keyframe, position in the host's frame, pixel in the previous image, confidence."""
-
-    host: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    xyz: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))
-    conf: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    anchored: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
-    ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-
-    def __len__(self) -> int:
-        return len(self.host)
-
-    def keep(self, mask: np.ndarray) -> None:
-        self.host, self.xyz, self.uv = self.host[mask], self.xyz[mask], self.uv[mask]
-        self.conf, self.anchored, self.ids = self.conf[mask], self.anchored[mask], self.ids[mask]
-
-    def extend(
-        self, host: int, xyz: np.ndarray, uv: np.ndarray, conf: np.ndarray, anchored: bool, ids: np.ndarray
-    ) -> None:
-        self.ids = np.concatenate([self.ids, ids])
-        self.host = np.concatenate([self.host, np.full(len(xyz), host, np.int64)])
-        self.xyz = np.concatenate([self.xyz, xyz])
-        self.uv = np.concatenate([self.uv, uv.astype(np.float32)])
-        self.conf = np.concatenate([self.conf, conf])
-        self.anchored = np.concatenate([self.anchored, np.full(len(xyz), anchored)])
-
-
-@dataclass
-class _Candidates:
-    """Corners waiting for parallax: pixel now, pixel and camera when first seen, age in frames."""
-
-    uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))
-    first_uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    first_pose: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))
-    age: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-
-    def __len__(self) -> int:
-        return len(self.uv)
-
-    def keep(self, mask: np.ndarray) -> None:
-        self.uv, self.first_uv, self.first_pose, self.age, self.ids = (
-            self.uv[mask],
-            self.first_uv[mask],
-            self.first_pose[mask],
-            self.age[mask],
-            self.ids[mask],
-        )
-
-    def extend(self, uv: np.ndarray, pose: np.ndarray, ids: np.ndarray) -> None:
-        self.ids = np.concatenate([self.ids, ids])
-        self.uv = np.concatenate([self.uv, uv.astype(np.float32)])
-        self.first_uv = np.concatenate([self.first_uv, uv.astype(np.float64)])
-        self.first_pose = np.concatenate([self.first_pose, np.repeat(pose[None], len(uv), axis=0)])
-        self.age = np.concatenate([self.age, np.zeros(len(uv), np.int64)])
-
-
 class FrameTracker:
     """Tracks every frame against the local map; see the module docstring."""
 
@@ -227,8 +81,8 @@ class FrameTracker:
         self._next_id = 0
         self._last_ns = 0
         self.newest: int | None = None  # the anchor that hosts new points
-        self._points = _Points()
-        self._candidates = _Candidates()
+        self._points = MapPoints()
+        self._candidates = Candidates()
         self._prev_grey: np.ndarray | None = None
         self._motion: list[tuple[int, np.ndarray]] = []  # (capture_ns, world_T_cam) of the last two poses
         self._K: np.ndarray | None = None
@@ -336,7 +190,7 @@ class FrameTracker:
         for ids in (self._points.ids, self._candidates.ids):
             found = np.array([int(track) in then for track in ids], bool)
             uv = uv_then[[then[int(track)] for track in ids[found]]].reshape(-1, 2)
-            rows, cols = _pixels(uv)
+            rows, cols = pixels(uv)
             ok = valid[rows, cols]
             xyz, conf = lift(anchor, uv[ok])
             lifted_ids.append(ids[found][ok])
@@ -349,16 +203,16 @@ class FrameTracker:
         if len(ids) + len(hop_uv) < self.params.anchor_min_points:
             return None
         before = (self._points, self._candidates, self.newest, self._K)
-        points = _Points(**{name: getattr(before[0], name).copy() for name in _Points.__dataclass_fields__})
-        candidates = _Candidates(**{name: getattr(before[1], name).copy() for name in _Candidates.__dataclass_fields__})
+        points = MapPoints(**{name: getattr(before[0], name).copy() for name in MapPoints.__dataclass_fields__})
+        candidates = Candidates(**{name: getattr(before[1], name).copy() for name in Candidates.__dataclass_fields__})
         uv_now = np.concatenate([points.uv, candidates.uv])
         id_now = np.concatenate([points.ids, candidates.ids])
         position = {int(i): k for k, i in enumerate(id_now)}
         moved_uv = uv_now[[position[int(i)] for i in ids]]
         # the anchor leads: the lifted tracks become its points; triangulated ones wait for its pose
         lifted = np.isin(points.ids, ids)
-        triangulated = _Points(
-            **{name: getattr(points, name)[~points.anchored & ~lifted] for name in _Points.__dataclass_fields__}
+        triangulated = MapPoints(
+            **{name: getattr(points, name)[~points.anchored & ~lifted] for name in MapPoints.__dataclass_fields__}
         )
         triangulated_world = self._world(triangulated.host, triangulated.xyz)
         points.keep(points.anchored & ~lifted)
@@ -372,7 +226,7 @@ class FrameTracker:
             self._points, self._candidates, self.newest, self._K = before
             return None
         if pose is None:  # after a loss, where the candidates were first seen is unknown: start them afresh
-            self._candidates = _Candidates()
+            self._candidates = Candidates()
         else:  # the world moved under the camera: carry what was measured in the old one along
             delta = result.world_T_cam @ invert_rigid(pose)
             self._candidates.first_pose = delta @ self._candidates.first_pose
@@ -539,9 +393,9 @@ class FrameTracker:
                 continue
             xyz, conf = lift(anchor, matches.keyframe_uv)
             before = (self._points, self._candidates, self._K, self._prev_grey, self.newest)
-            self._points = _Points()
+            self._points = MapPoints()
             self._points.extend(anchor_id, xyz, matches.current_uv, conf, anchored=True, ids=self._new_ids(len(xyz)))
-            self._candidates = _Candidates()
+            self._candidates = Candidates()
             self._K, self._prev_grey, self.newest = anchor.K, grey, anchor_id
             result = self._solve(self._world(self._points.host, self._points.xyz), None)
             if not result.lost:
@@ -674,8 +528,8 @@ class FrameTracker:
         if not ready.any():
             return
         pose, K_inv = result.world_T_cam, np.linalg.inv(self._K)
-        rays = _rays(K_inv, c.uv[ready].astype(np.float64))
-        points = (rays * result.median_depth) @ pose[:3, :3].T + pose[:3, 3]
+        bearings = rays(K_inv, c.uv[ready].astype(np.float64))
+        points = (bearings * result.median_depth) @ pose[:3, :3].T + pose[:3, 3]
         host = self.poses[self.newest]
         host_xyz = (points - host[:3, 3]) @ np.linalg.inv(host[:3, :3]).T
         self._points.extend(self.newest, host_xyz, c.uv[ready], np.full(int(ready.sum()), 0.5), False, c.ids[ready])
@@ -687,15 +541,17 @@ class FrameTracker:
         if not len(c) or self.newest is None:
             return
         K_inv = np.linalg.inv(self._K)
-        first_rays = np.einsum("nij,nj->ni", c.first_pose[:, :3, :3], _rays(K_inv, c.first_uv))
-        rays = _rays(K_inv, c.uv.astype(np.float64)) @ world_T_cam[:3, :3].T
-        cos = np.sum(first_rays * rays, axis=1) / (np.linalg.norm(first_rays, axis=1) * np.linalg.norm(rays, axis=1))
+        first_rays = np.einsum("nij,nj->ni", c.first_pose[:, :3, :3], rays(K_inv, c.first_uv))
+        now_rays = rays(K_inv, c.uv.astype(np.float64)) @ world_T_cam[:3, :3].T
+        cos = np.sum(first_rays * now_rays, axis=1) / (
+            np.linalg.norm(first_rays, axis=1) * np.linalg.norm(now_rays, axis=1)
+        )
         with np.errstate(invalid="ignore"):
             ready = cos < np.cos(np.radians(self.params.min_parallax_deg))  # NaN (first pose unknown): never
         if not ready.any():
             return
         origin_a, origin_b = c.first_pose[ready, :3, 3], np.broadcast_to(world_T_cam[:3, 3], (int(ready.sum()), 3))
-        points = _midpoints(origin_a, first_rays[ready], origin_b, rays[ready])
+        points = midpoints(origin_a, first_rays[ready], origin_b, now_rays[ready])
         cam = (points - world_T_cam[:3, 3]) @ world_T_cam[:3, :3]
         cam_a = np.einsum("nji,nj->ni", c.first_pose[ready, :3, :3], points - origin_a)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -733,24 +589,3 @@ class FrameTracker:
         keyframe_id = -1 if self.newest is None else self.newest
         nan = float("nan")
         return TrackResult(keyframe_id, None, tracked, inliers, -1, nan, nan, nan, nan)
-
-
-def _pixels(uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rows and columns of the integer pixels nearest to `uv` (N, 2), inside the 224 view."""
-    cols = np.clip(np.round(uv[:, 0]).astype(int), 0, IMAGE_SIZE - 1)
-    rows = np.clip(np.round(uv[:, 1]).astype(int), 0, IMAGE_SIZE - 1)
-    return rows, cols
-
-
-def _rays(K_inv: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    return np.column_stack([uv, np.ones(len(uv))]) @ K_inv.T
-
-
-def _midpoints(origin_a: np.ndarray, ray_a: np.ndarray, origin_b: np.ndarray, ray_b: np.ndarray) -> np.ndarray:
-    """Midpoints of the shortest segments between rays a and b (N each)."""
-    w0 = origin_a - origin_b
-    a, b, c = np.sum(ray_a * ray_a, 1), np.sum(ray_a * ray_b, 1), np.sum(ray_b * ray_b, 1)
-    d, e = np.sum(ray_a * w0, 1), np.sum(ray_b * w0, 1)
-    denom = np.maximum(a * c - b * b, 1e-12)
-    s, t = (b * e - c * d) / denom, (a * e - b * d) / denom
-    return 0.5 * ((origin_a + s[:, None] * ray_a) + (origin_b + t[:, None] * ray_b))
