@@ -314,6 +314,9 @@ class _LongFinishJob:
 class _IdleBackend:
     backlog = 0
 
+    def wants_frame(self, _urgent: bool) -> bool:
+        return True
+
     def take_frame(self, _frame: object) -> None:
         return None
 

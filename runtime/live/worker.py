@@ -79,6 +79,16 @@ class FinishControl(Protocol):
     def abandonable(self) -> contextlib.AbstractContextManager[None]: ...
 
 
+class KeyframeBackend(Protocol):
+    """The pipeline a job builds (`runtime.live.pipeline.ShedLoad`): what the child's loop calls."""
+
+    def wants_frame(self, urgent: bool) -> bool: ...
+
+    def take_frame(self, frame: Frame) -> MapSnapshot | None: ...
+
+    def run_deferred(self) -> MapSnapshot | None: ...
+
+
 class KeyframeJob(Protocol):
     """What runs in the child: `build()` the pipeline, `finish(backend, info, control)` at the end.
 
@@ -86,7 +96,7 @@ class KeyframeJob(Protocol):
     cut short inside `control.abandonable()`, which raises `vista_edge.stop.Abandoned` then.
     """
 
-    def build(self) -> Any: ...
+    def build(self) -> KeyframeBackend: ...
 
     def finish(self, backend: Any, info: Any, control: FinishControl) -> Any: ...
 
