@@ -334,8 +334,7 @@ class FrameTracker:
         p = self.params
         predicted = self._predict(capture_ns)
         if self._prev_grey is not None:
-            self._flow_points(grey, predicted)
-            self._flow_candidates(grey)
+            self._flow_tracks(grey, predicted)
         self._prev_grey = grey
         result = self._lost(len(self._points))
         if len(self._points) >= p.min_inliers and self._K is not None:
@@ -358,28 +357,31 @@ class FrameTracker:
         self._remember(capture_ns)
         return result
 
-    def _flow_points(self, grey: np.ndarray, predicted: np.ndarray | None) -> None:
-        """LK for the map points, started at their predicted pixels; from where they were if that fails."""
-        if not len(self._points):
-            return
-        start = None
-        if predicted is not None and self._K is not None:
-            start = self._project(self._world(self._points.host, self._points.xyz), predicted, self._points.uv)
-        keep, moved = self._flow(self._prev_grey, grey, self._points.uv, start)
-        if start is not None and keep.sum() < 0.5 * len(keep):  # a wrong prediction
-            plain_keep, plain_moved = self._flow(self._prev_grey, grey, self._points.uv, None)
-            if plain_keep.sum() > keep.sum():
-                keep, moved = plain_keep, plain_moved
-        self._points.uv = moved
-        self._points.keep(keep)
+    def _flow_tracks(self, grey: np.ndarray, predicted: np.ndarray | None) -> None:
+        """One LK call for every track: map points start at their predicted pixels, candidates where they were.
 
-    def _flow_candidates(self, grey: np.ndarray) -> None:
-        if not len(self._candidates):
+        If most map points fail from the prediction (it was wrong), they are searched again from
+        where they were.
+        """
+        points, candidates = self._points, self._candidates
+        if not len(points) and not len(candidates):
             return
-        keep, moved = self._flow(self._prev_grey, grey, self._candidates.uv, None)
-        self._candidates.uv = moved
-        self._candidates.age += 1
-        self._candidates.keep(keep & (self._candidates.age <= self.params.max_candidate_frames))
+        start = points.uv
+        if predicted is not None and self._K is not None and len(points):
+            start = self._project(self._world(points.host, points.xyz), predicted, points.uv)
+        uv = np.concatenate([points.uv, candidates.uv])
+        keep, moved = self._flow(self._prev_grey, grey, uv, np.concatenate([start, candidates.uv]))
+        n = len(points)
+        keep_p, moved_p = keep[:n], moved[:n]
+        if start is not points.uv and n and keep_p.sum() < 0.5 * n:  # a wrong prediction
+            plain_keep, plain_moved = self._flow(self._prev_grey, grey, points.uv, None)
+            if plain_keep.sum() > keep_p.sum():
+                keep_p, moved_p = plain_keep, plain_moved
+        points.uv = moved_p
+        points.keep(keep_p)
+        candidates.uv = moved[n:]
+        candidates.age += 1
+        candidates.keep(keep[n:] & (candidates.age <= self.params.max_candidate_frames))
 
     def relocalise(self, grey: np.ndarray, capture_ns: int) -> TrackResult:
         """Find the newest anchors' points in `grey` by ORB matching (any displacement), then solve PnP.
