@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from test_slam_graph import ExactFrontend, frames
 
 from runtime.live.keyframes import SlamBackend
 from runtime.live.pipeline import ShedLoad, live_config
 from runtime.sources.base import Frame
+from vista_edge.preprocess import crop_resize, grey
 from vista_edge.slam import Slam
 
 
@@ -68,3 +70,34 @@ def test_under_load_extra_neighbour_passes_give_way():
     for frame in as_frames(12):
         backend.take_frame(frame)
     assert backend.backlog <= 3 and backend.slam.stats().passes_shed > 0
+
+
+@pytest.mark.slow
+def test_a_still_camera_gets_its_first_anchor_and_is_tracked():
+    """A drone on its pad: the flow rule alone never makes a second keyframe; live mode does after 0.5 s."""
+    from oracle_frontend import OracleAdapter, render_sequence
+
+    from runtime.live.tracking import FrameTracker
+
+    oracle = OracleAdapter(render_sequence("loop2"))
+    backend = SlamBackend(Slam(oracle, live_config(None), live=True))
+    still, _ = next(oracle.frames())
+    tracker, anchor_at, tracked = FrameTracker(), None, 0
+    for k in range(45):  # 1.5 s at 30 Hz
+        frame = Frame(rgb=still, timestamp_ns=k * 33_333_333, seq=k)
+        snapshot = backend.take_frame(frame)
+        result = tracker.track(grey(crop_resize(still)), frame.timestamp_ns)
+        if snapshot is not None and snapshot.anchor is not None and anchor_at is None:
+            anchor_at = k
+            tracker.add_anchor(snapshot.anchor)
+            result = tracker.hand_over(snapshot.anchor.keyframe_id, grey(crop_resize(still))) or result
+        tracked += int(not result.lost)
+    assert anchor_at is not None and anchor_at <= 16
+    assert tracked >= 45 - anchor_at - 1
+    assert np.allclose(tracker.last_pose[:3, 3], snapshot_pose(backend), atol=0.05)
+
+
+def snapshot_pose(backend: SlamBackend) -> np.ndarray:
+    from vista_edge.mapping import split_sim3
+
+    return split_sim3(backend.slam.first_node_pose(backend.slam.graph.view_count - 1))[0][:3, 3]

@@ -219,3 +219,30 @@ def test_the_reset_limit_grows_with_the_scene_depth(depth_m, resets):
         jump @ moving(10), track, capture_ns=10 * FRAME_NS, seq=10, metric_scale=1.0, events=loop, reference=moving(10)
     )
     assert after.reset_counter == resets
+
+
+def test_an_implausible_jump_is_not_sent_as_good():
+    """5 m in one frame (150 m/s) from tracking alone: sent as lost; if tracking stays there, it is a relocalisation."""
+    stream = PoseStream()
+    for k in range(10):
+        feed(stream, k, moving(k))
+    jumped = moving(10)
+    jumped[:3, 3] += [5.0, 0.0, 0.0]
+    glitch = feed(stream, 10, jumped)
+    assert glitch.lost and stream.implausible == 1
+    assert not feed(stream, 11, moving(11)).lost  # one glitch, then back: tracking goes on without a reset
+    assert stream.reset_counter == 0
+    far = moving(12)
+    far[:3, 3] += [5.0, 0.0, 0.0]
+    assert feed(stream, 12, far).lost
+    later = moving(13)
+    later[:3, 3] += [5.0, 0.0, 0.0]
+    sample = feed(stream, 13, later)
+    assert not sample.lost and stream.reset_counter == 1  # it stayed there: relocalised, a genuine jump
+
+
+def test_quality_falls_with_the_reprojection_error():
+    sharp = PoseStream().update(np.eye(4), GOOD, capture_ns=0, seq=0, metric_scale=1.0)
+    blurred_track = TrackResult(3, np.eye(4), 200, 180, 90, 4.0, 2.0, 5.0, 250.0)
+    blurred = PoseStream().update(np.eye(4), blurred_track, capture_ns=0, seq=0, metric_scale=1.0)
+    assert sharp.quality == 90 and blurred.quality == round(90 / 4.0)

@@ -53,6 +53,10 @@ class FlowKeyframer:
             return self._new_keyframe(grey_u8)
         return False
 
+    def take(self, grey_u8: np.ndarray) -> None:
+        """Make `grey_u8` the keyframe the rule compares with (a keyframe chosen by another rule)."""
+        self._new_keyframe(grey_u8)
+
     def _moved(self, grey_u8: np.ndarray, points: np.ndarray) -> bool:
         """The official test: fewer than 10 points tracked, or their mean displacement > flow_thres.
 

@@ -45,6 +45,7 @@ from vista_edge.spill import Spill, resolve
 from vista_edge.stage_timer import STAGES, StageTimer
 
 log = logging.getLogger("vista_edge.slam")
+BOOTSTRAP_S = 0.5  # live: a still camera gets its second keyframe (and so its first pointmap) after this
 ACTIVE_VIEWS = 60  # keyframes kept in RAM with a spill: the deferred work, the PGO window and the tracker's
 
 
@@ -229,7 +230,7 @@ class Slam:
         with self.timer.stage("load"):  # preprocessing and keyframe selection
             view = crop_resize(frame_rgb_u8)
             grey_view = grey(view)
-            is_keyframe = self.keyframer.is_keyframe(frame_index, grey_view)
+            is_keyframe = self.keyframer.is_keyframe(frame_index, grey_view) or self._bootstrap(timestamp, grey_view)
         if not is_keyframe:
             return StepResult(frame_index, False, None, self._latest_pose(), merged)
         view_id = self._add_keyframe(view, grey_view, float(timestamp), frame_index)
@@ -245,6 +246,19 @@ class Slam:
             merged = self._optimize(full=False) or merged
             self._stopped = True
         return StepResult(frame_index, True, view_id, self._latest_pose(), merged, stopped=self._stopped)
+
+    def _bootstrap(self, timestamp: float, grey_view: np.ndarray) -> bool:
+        """Live: a second keyframe `BOOTSTRAP_S` after the first even if the camera has not moved.
+
+        A keyframe's pointmap comes with its first pass, so the first one needs a partner: on a
+        still camera (a drone on its pad) the flow rule would never give it one, and there would
+        be no pose at all. A pass of two near-identical views is well posed for the network.
+        """
+        if not self.live or self.graph.view_count != 1 or timestamp - self._timestamps[0] < BOOTSTRAP_S:
+            return False
+        if hasattr(self.keyframer, "take"):
+            self.keyframer.take(grey_view)
+        return True
 
     def run_deferred(self) -> bool:
         """Run the oldest queued unit of keyframe work (a pass, loop search, PGO); True when poses changed."""

@@ -56,6 +56,9 @@ class StreamParams:
     max_offset_m: float = 1.5  # a blended offset beyond this re-anchors the stream
     max_offset_deg: float = 25.0
     max_gap_s: float = 0.3  # a loss longer than this ends in a relocalisation
+    max_speed_m_s: float = 20.0  # a tracked frame moving faster than this is implausible: not sent as good
+    max_rate_deg_s: float = 720.0  # ... or turning faster than this
+    good_reprojection_px: float = 1.0  # quality falls as the inliers' RMS error grows beyond this
     velocity_smoothing: float = 0.5  # weight of the newest finite difference
     min_position_std_m: float = 0.01
     min_rotation_std_rad: float = np.deg2rad(0.2)
@@ -118,6 +121,7 @@ class PoseStream:
         self.resets = 0
         self.reset_reasons: dict[str, int] = {}
         self.blends = 0
+        self.implausible = 0
         self._offset = Offset()
         self._last_raw: np.ndarray | None = None
         self._last_published: np.ndarray | None = None
@@ -205,6 +209,11 @@ class PoseStream:
                 self._lost_since_ns = capture_ns
             return self._lost_sample(track, capture_ns, seq)
         recovering = self._lost_since_ns is not None
+        if not recovering and not events and self._implausible(local_T_body, capture_ns):
+            # one frame's glitch goes out as lost; if tracking stays there, the next frame is a relocalisation
+            self.implausible += 1
+            self._lost_since_ns = capture_ns
+            return self._lost_sample(track, capture_ns, seq)
         relocalised = recovering and capture_ns - self._lost_since_ns > self.params.max_gap_s * 1e9
         if self._last_ns is not None:
             self._decay(max(capture_ns - self._last_ns, 0) * 1e-9)
@@ -227,12 +236,25 @@ class PoseStream:
             angular_velocity_body=self._angular_body.copy(),
             pose_covariance=pose_covariance(track, metric_scale, self.params),
             velocity_covariance=np.eye(3) * velocity_var,
-            quality=track.quality,
+            quality=self._quality(track),
             reset_counter=self.reset_counter,
             keyframe_id=track.keyframe_id,
             tracked_points=track.tracked,
             inliers=track.inliers,
         )
+
+    def _implausible(self, local_T_body: np.ndarray, capture_ns: int) -> bool:
+        """Faster than a vehicle flies or turns since the last tracked frame (SLAM units count as metres)."""
+        if self._last_raw is None or self._last_ns is None or capture_ns <= self._last_ns:
+            return False
+        dt = (capture_ns - self._last_ns) * 1e-9
+        metres, degrees = pose_jump(local_T_body, self._last_raw)
+        return metres / dt > self.params.max_speed_m_s or degrees / dt > self.params.max_rate_deg_s
+
+    def _quality(self, track: TrackResult) -> int:
+        """Tracking's quality (inlier count and share), lowered by the inliers' reprojection error."""
+        error = max(track.reprojection_px, self.params.good_reprojection_px)
+        return int(np.clip(round(track.quality * self.params.good_reprojection_px / error), 1, 100))
 
     def _position_std(self, track: TrackResult, metric_scale: float) -> float:
         return float(np.sqrt(pose_covariance(track, metric_scale, self.params)[0, 0]))

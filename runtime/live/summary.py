@@ -56,6 +56,7 @@ def live_summary(loop: LiveLoop, source: Any, wall_s: float, stopped_by: str | N
         "resets": loop.stream.resets,
         "resets_by_reason": dict(loop.stream.reset_reasons),
         "blended_corrections": loop.stream.blends,
+        "implausible_frames": loop.stream.implausible,
         "metric_scale": loop.metric.value,
         "levelled_from": loop.levelled_from,
         "frame_step_ms_median": stats.step.ms(50),
