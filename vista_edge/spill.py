@@ -19,15 +19,19 @@ import numpy as np
 
 
 class Spilled:
-    """A value written to disk; `load()` reads it back (a fresh copy each time)."""
+    """A value written to disk; `load()` reads it back (a fresh copy each time).
+
+    The path is kept as a plain string: a flight retires thousands of values, and a `Path`
+    object costs several times the bytes of its text.
+    """
 
     __slots__ = ("path",)
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: str) -> None:
         self.path = path
 
     def load(self) -> Any:
-        with self.path.open("rb") as handle:
+        with open(self.path, "rb") as handle:
             return pickle.load(handle)
 
 
@@ -42,18 +46,19 @@ class Spill:
     def __init__(self, beside: Path, prefix: str) -> None:
         beside.mkdir(parents=True, exist_ok=True)
         self.folder = Path(tempfile.mkdtemp(prefix=prefix, dir=beside))
+        self._folder_text = str(self.folder)
         self._count = 0
 
-    def _path(self, suffix: str) -> Path:
+    def _path(self, suffix: str) -> str:
         self._count += 1
-        return self.folder / f"{self._count}{suffix}"
+        return f"{self._folder_text}/{self._count}{suffix}"
 
     def keep(self, value: Any) -> Spilled:
         """`value` written to disk once; its handle (a handle is returned as is)."""
         if isinstance(value, Spilled):
             return value
         path = self._path(".pickle")
-        with path.open("wb") as handle:
+        with open(path, "wb") as handle:
             pickle.dump(value, handle, protocol=pickle.HIGHEST_PROTOCOL)
         return Spilled(path)
 
