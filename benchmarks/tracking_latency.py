@@ -62,6 +62,32 @@ def run(folder: str, every: int, latency: int) -> tuple[float, float]:
     return len(estimated) / count, ate
 
 
+def track_survival(folder: str, span: int, corners: int = 220) -> list[int]:
+    """Of `corners` LK tracks started every `span` frames, how many live `span` frames (forward-backward checked)."""
+    import cv2
+    from seqio import Sequence
+
+    from vista_edge.preprocess import crop_resize, grey
+
+    sequence = Sequence(folder)
+    views = [grey(crop_resize(sequence.rgb(k))) for k in range(len(sequence))]
+    lk = {"winSize": (21, 21), "maxLevel": 3}
+    alive_counts = []
+    for start in range(0, len(views) - span, span):
+        uv = cv2.goodFeaturesToTrack(views[start], corners, 0.005, 7).reshape(-1, 2).astype(np.float32)
+        alive = np.ones(len(uv), bool)
+        for k in range(start + 1, start + span + 1):
+            forward, ok, _ = cv2.calcOpticalFlowPyrLK(views[k - 1], views[k], uv.reshape(-1, 1, 2), None, **lk)
+            back, ok_back, _ = cv2.calcOpticalFlowPyrLK(views[k], views[k - 1], forward, None, **lk)
+            forward = forward.reshape(-1, 2)
+            error = np.linalg.norm(back.reshape(-1, 2) - uv, axis=1)
+            inside = np.all((forward >= 0) & (forward <= views[k].shape[0] - 1), axis=1)
+            alive &= (ok.ravel() == 1) & (ok_back.ravel() == 1) & (error < 2.0) & inside
+            uv = forward
+        alive_counts.append(int(alive.sum()))
+    return alive_counts
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--flight", default="loop2")
@@ -69,6 +95,11 @@ def main() -> None:
     parser.add_argument("--latencies", default="0,6,12,18", help="anchor latencies in frames (30 Hz)")
     args = parser.parse_args()
     folder = flight_sequence(args.flight)
+    survival = track_survival(str(folder), max(int(v) for v in args.latencies.split(",")))
+    print(
+        f"{args.flight}: of 220 LK tracks, {min(survival)}-{max(survival)} (median {int(np.median(survival))}) "
+        f"live {max(int(v) for v in args.latencies.split(','))} frames"
+    )
     print(f"{args.flight}: a keyframe every {args.every} frames, exact poses; tracker alone")
     print("| anchor latency (frames / ms) | tracked | ATE m |")
     print("|---:|---:|---:|")
