@@ -7,15 +7,15 @@ import pytest
 from test_slam_graph import ExactFrontend, frames
 
 from runtime.live.keyframes import SlamBackend
-from runtime.live.pipeline import ShedLoad, live_config
+from runtime.live.pipeline import live_config
 from runtime.sources.base import Frame
 from vista_edge.preprocess import crop_resize, grey
 from vista_edge.slam import Slam
 
 
-def live_backend(count: int, **overrides) -> SlamBackend:
+def live_backend(count: int, max_queued: int = 3, **overrides) -> SlamBackend:
     config = {"keyframe_detection": "stride", "stride": 1, "loop_closure": False, **overrides}
-    return SlamBackend(Slam(ExactFrontend(count), config, live=True))
+    return SlamBackend(Slam(ExactFrontend(count), config, live=True), max_queued=max_queued)
 
 
 def as_frames(count: int) -> list[Frame]:
@@ -47,7 +47,7 @@ def test_anchor_poses_are_sim3_and_the_snapshot_carries_the_newest_keyframes():
 
 def test_live_mode_has_no_keyframe_cap(caplog):
     """Past max_view_num a live run keeps making keyframes (the official cap stops a recorded run)."""
-    backend = ShedLoad(live_backend(30, max_view_num=10))
+    backend = live_backend(30, max_view_num=10)
     anchors = 0
     for frame in as_frames(30):
         snapshot = backend.take_frame(frame)
@@ -66,7 +66,7 @@ def test_a_user_yaml_starts_from_the_live_preset(tmp_path):
 
 
 def test_under_load_extra_neighbour_passes_give_way():
-    backend = ShedLoad(live_backend(12), max_units=3)
+    backend = live_backend(12, max_queued=3)
     for frame in as_frames(12):
         backend.take_frame(frame)
     assert backend.backlog <= 3 and backend.slam.stats().passes_shed > 0

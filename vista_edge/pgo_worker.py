@@ -49,17 +49,14 @@ class PgoScheduler:
             return False
         edges = self.graph.edge_count
         free = None if free_nodes is None else self.graph.backend_ids(free_nodes)
-        if self._async is not None:
-            if not self._async.submit(free):
-                return False
-            self._started = time.perf_counter()
-            self._loops_submitted, self._full_submitted, self._edges_submitted = loops, free_nodes is None, edges
-            return True
-        start = time.perf_counter()
-        backend.optimize(free=free)
-        self.graph.pull_poses()
+        if self._async is not None and not self._async.submit(free):
+            return False
+        self._started = time.perf_counter()
         self._loops_submitted, self._full_submitted, self._edges_submitted = loops, free_nodes is None, edges
-        self._finished(start)
+        if self._async is None:
+            backend.optimize(free=free)
+            self.graph.pull_poses()
+            self._finished(self._started)
         return True
 
     def _finished(self, start: float) -> None:

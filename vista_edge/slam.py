@@ -167,7 +167,6 @@ class Slam:
         self._deferred: deque[tuple[int, str, Callable[[], None]]] = deque()  # (view, kind, unit) in order
         self._passes_shed = 0
         self._first_pass_conf: list[float] = []  # per view: pose confidence of its first pass
-        self._last_pass_conf = 0.0
         self._unit_running = False  # a unit interrupted by Ctrl-C leaves its keyframe incomplete
         self._pgo_due = False  # a PGO was due but the background worker was still busy
         self._encoded: list[EncodedView] = []
@@ -323,8 +322,7 @@ class Slam:
         if self.live:
             partners.reverse()  # the newest keyframe first: its pass gives tracking the new pointmap
         if partners:
-            self._connect(i, partners[0])
-            self._first_pass_conf.append(self._last_pass_conf)
+            self._first_pass_conf.append(self._connect(i, partners[0]))
         else:
             self._first_pass_conf.append(1.0)  # the first keyframe defines the world
         for j in partners[1:]:
@@ -359,9 +357,8 @@ class Slam:
         best = record.best_maps()
         if best is not None and best.intrinsics is not None:
             best.intrinsics()  # estimated now: the pass's pointmaps it holds are freed
-        same = record.first is record.best
         record.first = keep(record.first) if record.first is not None else None
-        record.best = record.first if same else (keep(record.best) if record.best is not None else None)
+        record.best = keep(record.best) if record.best is not None else None
 
     def _close_loops(self, i: int, grey_view: np.ndarray, encoded: EncodedView) -> None:
         with self.timer.stage("loop_detection"):
@@ -370,8 +367,8 @@ class Slam:
         for j in candidates[: self.config.loop_edge_num]:
             self._connect(i, j)
 
-    def _connect(self, i: int, j: int) -> bool:
-        """One two-view pass (i, j), i > j; adds it to the graph unless rejected."""
+    def _connect(self, i: int, j: int) -> float:
+        """One two-view pass (i, j), i > j; adds it to the graph unless rejected. Returns its pose confidence."""
         adjacent = i - j == 1
         threshold = self.config.rel_pose_thres
         with self.timer.stage("decoder"):
@@ -379,12 +376,11 @@ class Slam:
                 resolve(self._encoded[i]), resolve(self._encoded[j]), min_pose_conf=None if adjacent else threshold
             )
         is_loop = i - j > self.config.neighbor_edge_num
-        self._last_pass_conf = float(pair.conf_ij)
         if pair.conf_ij < threshold and not adjacent:
             self._passes_rejected += 1
             self._loops_rejected += int(is_loop)
             log.debug("reject pass (%d, %d): pose conf %.3f < %.2f", i, j, pair.conf_ij, threshold)
-            return False
+            return float(pair.conf_ij)
         if not pair.has_points:
             raise ModelError(f"the frontend skipped the point head of accepted pass ({i}, {j}): fix the frontend")
         with self.timer.stage("graph"):
@@ -395,7 +391,7 @@ class Slam:
             log.debug("accept loop edge (%d, %d): pose conf %.3f", i, j, pair.conf_ij)
         else:
             log.debug("accept pass (%d, %d): pose conf %.3f", i, j, pair.conf_ij)
-        return True
+        return float(pair.conf_ij)
 
     def _optimize(self, *, full: bool, window: int | None = None) -> bool:
         """Windowed (or full) PGO; False when `pgo: false`, nothing to optimise, or the worker is busy.

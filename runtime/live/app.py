@@ -152,8 +152,7 @@ def make_job(args: argparse.Namespace, frontend_factory: Any) -> SlamJob:
         output=Path(args.output),
         model=args.model,
         config=args.config,
-        frontend_factory=factory,
-        shared=tuple(sys.path[:3]),
+        frontend_factory=factory,  # its module is importable there: a spawned child gets our sys.path
     )
 
 

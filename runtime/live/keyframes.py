@@ -20,6 +20,7 @@ from runtime.live.scale import ScaleParams, depth_to_view, stereo_ratio
 from runtime.sources.base import Frame
 
 POSE_WINDOW = 8  # keyframes whose poses every snapshot carries (the tracker keeps fewer)
+MAX_QUEUED_UNITS = 3  # beyond this, the oldest extra neighbour passes give way to new anchors
 
 
 @dataclass(frozen=True)
@@ -43,16 +44,26 @@ class MapSnapshot:
 
 
 class SlamBackend:
-    """`vista_edge.slam.Slam(live=True)` behind the keyframe process's three calls."""
+    """`vista_edge.slam.Slam(live=True)` behind the keyframe process's calls.
 
-    def __init__(self, slam) -> None:
+    The queue of deferred units stays within `max_queued`: past it, the oldest extra neighbour
+    passes are shed (loop searches and PGOs never are), so anchors do not wait behind it.
+    """
+
+    def __init__(self, slam, max_queued: int = MAX_QUEUED_UNITS) -> None:
         self.slam = slam
+        self.max_queued = max_queued
         self._generation = 0
 
     @property
     def backlog(self) -> int:
         """Units of keyframe work (passes, loop search, PGO) queued behind the anchors."""
         return self.slam.deferred_units
+
+    def wants_frame(self, urgent: bool) -> bool:
+        """A new frame (an anchor) before queued work: when idle, or when tracking needs one and the
+        queue is within bounds — loop searches and PGOs are not shed, so past the bound they run first."""
+        return self.backlog == 0 or (urgent and self.backlog <= self.max_queued)
 
     def take_frame(self, frame: Frame, chosen_ns: int | None = None) -> MapSnapshot | None:
         """Offer a frame to the keyframe rule; a snapshot with its anchor when it became a keyframe."""
@@ -77,6 +88,7 @@ class SlamBackend:
                 if frame.depth is not None:
                     depth_world = (keyframe.depth * keyframe.scale).astype(np.float32)
                     ratio = stereo_ratio(depth_to_view(frame.depth), depth_world, keyframe.conf, ScaleParams())
+        self.slam.shed_deferred_passes(self.max_queued)
         if anchor is None and not step.optimized:
             return None
         return self._snapshot(anchor, ratio)

@@ -18,7 +18,6 @@ from runtime.inputs import chosen_providers
 from runtime.live.keyframes import SlamBackend
 from vista_edge.errors import ConfigError
 
-MAX_QUEUED_UNITS = 3  # beyond this, the oldest extra neighbour passes give way to new anchors
 STREAM_PGO_EVERY = 10  # keyframes between the windowed PGOs that keep the anchors' poses optimised
 
 
@@ -60,38 +59,6 @@ def resolve_factory(spec: str | Callable[[], Any]) -> Callable[[], Any]:
     return factory
 
 
-class ShedLoad:
-    """`SlamBackend` that keeps the queue of deferred units bounded, so anchors never wait behind it."""
-
-    def __init__(self, backend: SlamBackend, max_units: int = MAX_QUEUED_UNITS) -> None:
-        self.backend = backend
-        self.max_units = max_units
-
-    @property
-    def slam(self) -> Any:
-        return self.backend.slam
-
-    @property
-    def backlog(self) -> int:
-        return self.backend.backlog
-
-    def wants_frame(self, urgent: bool) -> bool:
-        """A new frame (an anchor) before queued work: when idle, or when tracking needs one and the
-        queue is within bounds — loop searches and PGOs are not shed, so past the bound they run first."""
-        return self.backlog == 0 or (urgent and self.backlog <= self.max_units)
-
-    def take_frame(self, frame: Any) -> Any:
-        snapshot = self.backend.take_frame(frame)
-        self.backend.slam.shed_deferred_passes(self.max_units)
-        return snapshot
-
-    def run_deferred(self) -> Any:
-        return self.backend.run_deferred()
-
-    def finish(self) -> None:
-        self.backend.finish()
-
-
 @dataclass(frozen=True)
 class SlamJob:
     """Everything the keyframe process needs; picklable (it crosses a spawn)."""
@@ -100,18 +67,12 @@ class SlamJob:
     model: str | None = None
     config: str | None = None
     frontend_factory: str | Callable[[], Any] | None = None
-    shared: tuple[str, ...] = ()  # sys.path entries the factory's module needs (benchmarks, tests)
     # a runtime.providers.ProviderChoice; by default the one this command line chose (--providers)
     providers: Any = field(default_factory=chosen_providers)
 
-    def build(self) -> ShedLoad:
-        import sys
-
+    def build(self) -> SlamBackend:
         from vista_edge.slam import Slam
 
-        for entry in self.shared:
-            if entry not in sys.path:
-                sys.path.insert(0, entry)
         if self.frontend_factory is not None:
             frontend = resolve_factory(self.frontend_factory)()
         else:
@@ -131,9 +92,9 @@ class SlamJob:
             stream_pgo_every=STREAM_PGO_EVERY,
             spill=spill,
         )
-        return ShedLoad(SlamBackend(slam))
+        return SlamBackend(slam)
 
-    def finish(self, backend: ShedLoad, info: dict, control: Any) -> dict:
+    def finish(self, backend: SlamBackend, info: dict, control: Any) -> dict:
         """Full PGO (skipped or abandoned after a second stop request), then the pipeline's output folder.
 
         `control` is the keyframe process's `FinishControl`. A write that fails (disk full) is
@@ -164,9 +125,8 @@ class SlamJob:
         except OutputError as err:
             write_error = str(err)
         finally:
-            spill = getattr(slam, "spill", None)
-            if spill is not None:
-                spill.close()  # the retired keyframes' files: no longer needed once written
+            if slam.spill is not None:
+                slam.spill.close()  # the retired keyframes' files: no longer needed once written
         return {
             "keyframes": stats.keyframes,
             "passes_shed": stats.passes_shed,

@@ -6,13 +6,29 @@ the same when a candidate becomes a point, so a keyframe arriving later can find
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
 
+class _Rows:
+    """Arrays side by side, one row per track: selected or kept together."""
+
+    def selected(self, mask: np.ndarray):
+        """A new store of the rows where `mask` is true (fancy indexing: their own copies)."""
+        return type(self)(**{f.name: getattr(self, f.name)[mask] for f in fields(self)})
+
+    def copy(self):
+        return self.selected(np.ones(len(self), bool))
+
+    def keep(self, mask: np.ndarray) -> None:
+        """Keep only the rows where `mask` is true."""
+        for f in fields(self):
+            setattr(self, f.name, getattr(self, f.name)[mask])
+
+
 @dataclass
-class MapPoints:
+class MapPoints(_Rows):
     """Map points: host keyframe, position in the host's frame, pixel in the previous image, confidence."""
 
     host: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
@@ -24,10 +40,6 @@ class MapPoints:
 
     def __len__(self) -> int:
         return len(self.host)
-
-    def keep(self, mask: np.ndarray) -> None:
-        self.host, self.xyz, self.uv = self.host[mask], self.xyz[mask], self.uv[mask]
-        self.conf, self.anchored, self.ids = self.conf[mask], self.anchored[mask], self.ids[mask]
 
     def extend(
         self, host: int, xyz: np.ndarray, uv: np.ndarray, conf: np.ndarray, anchored: bool, ids: np.ndarray
@@ -41,7 +53,7 @@ class MapPoints:
 
 
 @dataclass
-class Candidates:
+class Candidates(_Rows):
     """Corners waiting for parallax: pixel now, pixel and camera when first seen, age in frames."""
 
     uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))
@@ -52,15 +64,6 @@ class Candidates:
 
     def __len__(self) -> int:
         return len(self.uv)
-
-    def keep(self, mask: np.ndarray) -> None:
-        self.uv, self.first_uv, self.first_pose, self.age, self.ids = (
-            self.uv[mask],
-            self.first_uv[mask],
-            self.first_pose[mask],
-            self.age[mask],
-            self.ids[mask],
-        )
 
     def extend(self, uv: np.ndarray, pose: np.ndarray, ids: np.ndarray) -> None:
         self.ids = np.concatenate([self.ids, ids])

@@ -61,7 +61,6 @@ class TrackerParams:
     history_frames: int = 120  # tracked poses kept by capture time, to place late anchors
     thin_map: int = 60  # fewer points than this: old candidates join at the median depth
     promote_after_frames: int = 3
-    hop: bool = True  # also search the anchor's other corners in one LK hop
     trusted_pose_conf: float = 0.75  # the official rel_pose_thres: a weaker pass's pose is not trusted
     anchor_min_points: int = 20  # an anchor that lifts fewer tracks than this does not lead the map
 
@@ -197,23 +196,18 @@ class FrameTracker:
             lifted_xyz.append(xyz)
             lifted_conf.append(conf)
         ids = np.concatenate(lifted_ids)
-        hop_uv, hop_xyz, hop_conf = self._hop(
-            anchor, grey, pose if self.params.hop else None, uv_then[np.isin(ids_then, ids)]
-        )
+        hop_uv, hop_xyz, hop_conf = self._hop(anchor, grey, pose, uv_then[np.isin(ids_then, ids)])
         if len(ids) + len(hop_uv) < self.params.anchor_min_points:
             return None
         before = (self._points, self._candidates, self.newest, self._K)
-        points = MapPoints(**{name: getattr(before[0], name).copy() for name in MapPoints.__dataclass_fields__})
-        candidates = Candidates(**{name: getattr(before[1], name).copy() for name in Candidates.__dataclass_fields__})
+        points, candidates = self._points.copy(), self._candidates.copy()
         uv_now = np.concatenate([points.uv, candidates.uv])
         id_now = np.concatenate([points.ids, candidates.ids])
         position = {int(i): k for k, i in enumerate(id_now)}
         moved_uv = uv_now[[position[int(i)] for i in ids]]
         # the anchor leads: the lifted tracks become its points; triangulated ones wait for its pose
         lifted = np.isin(points.ids, ids)
-        triangulated = MapPoints(
-            **{name: getattr(points, name)[~points.anchored & ~lifted] for name in MapPoints.__dataclass_fields__}
-        )
+        triangulated = points.selected(~points.anchored & ~lifted)
         triangulated_world = self._world(triangulated.host, triangulated.xyz)
         points.keep(points.anchored & ~lifted)
         candidates.keep(~np.isin(candidates.ids, ids))
@@ -232,9 +226,9 @@ class FrameTracker:
             self._candidates.first_pose = delta @ self._candidates.first_pose
             self._history = {t: delta @ past for t, past in self._history.items()}
             moved = triangulated_world @ delta[:3, :3].T + delta[:3, 3]
-            host = self.poses[anchor_id]
-            host_xyz = (moved - host[:3, 3]) @ np.linalg.inv(host[:3, :3]).T
-            self._points.extend(anchor_id, host_xyz, triangulated.uv, triangulated.conf, False, triangulated.ids)
+            self._points.extend(
+                anchor_id, self._in_host(anchor_id, moved), triangulated.uv, triangulated.conf, False, triangulated.ids
+            )
         self._motion = [(self._last_ns, result.world_T_cam)]
         self._history[self._last_ns] = result.world_T_cam
         self._replenish(grey, result.world_T_cam)
@@ -313,6 +307,11 @@ class FrameTracker:
         uv = corners.reshape(-1, 2).astype(np.float32)
         xyz, conf = lift(anchor, uv)
         return uv, xyz, conf
+
+    def _in_host(self, keyframe_id: int, world: np.ndarray) -> np.ndarray:
+        """World points -> the host keyframe's frame (its pass's units): the inverse of `_world`."""
+        pose = self.poses[keyframe_id]
+        return (world - pose[:3, 3]) @ np.linalg.inv(pose[:3, :3]).T
 
     def _world(self, host: np.ndarray, xyz: np.ndarray) -> np.ndarray:
         """Points in their hosts' frames -> world, through each host's current Sim(3) pose."""
@@ -532,9 +531,14 @@ class FrameTracker:
         pose, K_inv = result.world_T_cam, np.linalg.inv(self._K)
         bearings = rays(K_inv, c.uv[ready].astype(np.float64))
         points = (bearings * result.median_depth) @ pose[:3, :3].T + pose[:3, 3]
-        host = self.poses[self.newest]
-        host_xyz = (points - host[:3, 3]) @ np.linalg.inv(host[:3, :3]).T
-        self._points.extend(self.newest, host_xyz, c.uv[ready], np.full(int(ready.sum()), 0.5), False, c.ids[ready])
+        self._points.extend(
+            self.newest,
+            self._in_host(self.newest, points),
+            c.uv[ready],
+            np.full(int(ready.sum()), 0.5),
+            False,
+            c.ids[ready],
+        )
         c.keep(~ready)
 
     def _triangulate(self, world_T_cam: np.ndarray) -> None:
@@ -560,8 +564,7 @@ class FrameTracker:
             uv = np.stack([cam[:, 0] / cam[:, 2], cam[:, 1] / cam[:, 2], np.ones(len(cam))], axis=1) @ self._K.T
         error = np.linalg.norm(uv[:, :2] - c.uv[ready], axis=1)
         good = (cam[:, 2] > 0) & (cam_a[:, 2] > 0) & np.isfinite(error) & (error < self.params.ransac_reprojection_px)
-        host_pose = self.poses[self.newest]
-        host_xyz = (points[good] - host_pose[:3, 3]) @ np.linalg.inv(host_pose[:3, :3]).T
+        host_xyz = self._in_host(self.newest, points[good])
         self._points.extend(
             self.newest, host_xyz, c.uv[ready][good], np.ones(int(good.sum())), anchored=False, ids=c.ids[ready][good]
         )

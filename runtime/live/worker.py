@@ -80,7 +80,7 @@ class FinishControl(Protocol):
 
 
 class KeyframeBackend(Protocol):
-    """The pipeline a job builds (`runtime.live.pipeline.ShedLoad`): what the child's loop calls."""
+    """The pipeline a job builds (`runtime.live.keyframes.SlamBackend`): what the child's loop calls."""
 
     def wants_frame(self, urgent: bool) -> bool: ...
 
