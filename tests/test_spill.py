@@ -64,3 +64,24 @@ def test_streamed_ply_is_the_same_file():
     write_ply(whole, np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
     write_keyframes_ply(streamed, depths, scales, K, poses, confs, images, 4.2)
     assert whole.getvalue() == streamed.getvalue() and len(whole.getvalue()) > 1000
+
+
+def test_a_full_disk_keeps_values_in_memory(tmp_path, monkeypatch, caplog):
+    """A failed spill write must not stop the flight: the value stays in RAM, and so do later ones."""
+    spill = Spill(tmp_path, "s-")
+    real_open = open
+
+    def full(path, mode="r", *args, **kwargs):
+        if "w" in mode and str(path).startswith(str(spill.folder)):
+            raise OSError(27, "File too large")
+        return real_open(path, mode, *args, **kwargs)
+
+    monkeypatch.setattr("builtins.open", full)
+    monkeypatch.setattr(np.lib.format, "open_memmap", lambda *a, **k: (_ for _ in ()).throw(OSError(28, "No space")))
+    value = np.arange(5)
+    assert spill.keep(value) is value and spill.full
+    assert spill.keep(value + 1)[0] == 1  # no further write tried
+    scratch = spill.scratch((2, 3), np.float32)
+    assert scratch.shape == (2, 3) and not isinstance(scratch, np.memmap)
+    assert "cannot retire keyframes" in caplog.text and not list(spill.folder.iterdir())
+    spill.close()

@@ -9,6 +9,7 @@ stays resident.
 
 from __future__ import annotations
 
+import logging
 import pickle
 import shutil
 import tempfile
@@ -16,6 +17,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+log = logging.getLogger("vista_edge.spill")
 
 
 class Spilled:
@@ -41,13 +44,19 @@ def resolve(value: Any) -> Any:
 
 
 class Spill:
-    """A folder of spilled values (created beside the run's output folder, removed by `close`)."""
+    """A folder of spilled values (created beside the run's output folder, removed by `close`).
+
+    A full disk (or a file-size limit) must not stop the flight: from the first failed write
+    on, values stay in RAM (`full` is set, a warning is logged once) and scratch arrays are
+    plain zeroed arrays.
+    """
 
     def __init__(self, beside: Path, prefix: str) -> None:
         beside.mkdir(parents=True, exist_ok=True)
         self.folder = Path(tempfile.mkdtemp(prefix=prefix, dir=beside))
         self._folder_text = str(self.folder)
         self._count = 0
+        self.full = False
 
     def _path(self, suffix: str) -> str:
         self._count += 1
@@ -55,16 +64,33 @@ class Spill:
 
     def keep(self, value: Any) -> Spilled:
         """`value` written to disk once; its handle (a handle is returned as is)."""
-        if isinstance(value, Spilled):
+        if isinstance(value, Spilled) or self.full:
             return value
         path = self._path(".pickle")
-        with open(path, "wb") as handle:
-            pickle.dump(value, handle, protocol=pickle.HIGHEST_PROTOCOL)
+        try:
+            with open(path, "wb") as handle:
+                pickle.dump(value, handle, protocol=pickle.HIGHEST_PROTOCOL)
+        except OSError as err:
+            self._disk_full(path, err)
+            return value
         return Spilled(path)
 
     def scratch(self, shape: tuple[int, ...], dtype: Any) -> np.ndarray:
         """A writable zero-filled memory-mapped array (large output arrays built without RAM)."""
-        return np.lib.format.open_memmap(self._path(".npy"), mode="w+", dtype=dtype, shape=shape)
+        if not self.full:
+            path = self._path(".npy")
+            try:
+                return np.lib.format.open_memmap(path, mode="w+", dtype=dtype, shape=shape)
+            except OSError as err:
+                self._disk_full(path, err)
+        return np.zeros(shape, dtype)
+
+    def _disk_full(self, path: str, err: OSError) -> None:
+        Path(path).unlink(missing_ok=True)
+        self.full = True
+        log.warning(
+            "cannot retire keyframes to %s (%s): keeping them in memory; free some disk space", self.folder, err
+        )
 
     def close(self) -> None:
         shutil.rmtree(self.folder, ignore_errors=True)
