@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import os
+import shutil
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+SAMPLE = REPO / "samples" / "loop2_short"
 
 
 def _find_shared() -> Path:
@@ -29,3 +31,13 @@ TINY_MODEL = REPO / "models" / "tiny"
 @pytest.fixture(scope="session")
 def shared_dir() -> Path:
     return SHARED
+
+
+def write_short_tum(folder: Path, frames: int) -> Path:
+    """The first `frames` frames of the bundled sample, as a TUM folder at `folder`."""
+    (folder / "rgb").mkdir()
+    lines = [line for line in (SAMPLE / "rgb.txt").read_text().splitlines() if not line.startswith("#")][:frames]
+    for line in lines:
+        shutil.copy(SAMPLE / line.split()[1], folder / line.split()[1])
+    (folder / "rgb.txt").write_text("\n".join(lines) + "\n")
+    return folder

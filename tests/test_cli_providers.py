@@ -3,31 +3,23 @@
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import onnxruntime as ort
 import pytest
-from conftest import REPO
+from conftest import SAMPLE, write_short_tum
 
 from runtime.cli import main
 
-SAMPLE = REPO / "samples" / "loop2_short"
 FRAMES = 4
 NO_TRT = "TensorrtExecutionProvider" not in ort.get_available_providers()
 
 
 @pytest.fixture(scope="module")
 def short_tum(tmp_path_factory) -> Path:
-    folder = tmp_path_factory.mktemp("tum")
-    (folder / "rgb").mkdir()
-    lines = [line for line in (SAMPLE / "rgb.txt").read_text().splitlines() if not line.startswith("#")][:FRAMES]
-    for line in lines:
-        shutil.copy(SAMPLE / line.split()[1], folder / line.split()[1])
-    (folder / "rgb.txt").write_text("\n".join(lines) + "\n")
-    return folder
+    return write_short_tum(tmp_path_factory.mktemp("tum"), FRAMES)
 
 
 @pytest.mark.skipif(not NO_TRT, reason="needs a build without TensorRT")

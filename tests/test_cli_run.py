@@ -4,33 +4,25 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPO
+from conftest import REPO, write_short_tum
 
 import runtime.sources.recorded as recorded
 from runtime.cli import main
 from vista_edge.formats.tum import read_tum
 from vista_edge.pointcloud import read_ply
 
-SAMPLE = REPO / "samples" / "loop2_short"
 FRAMES = 10
 
 
 @pytest.fixture(scope="module")
 def short_tum(tmp_path_factory) -> Path:
     """The first frames of the bundled sample, as a TUM folder."""
-    folder = tmp_path_factory.mktemp("tum")
-    (folder / "rgb").mkdir()
-    lines = [line for line in (SAMPLE / "rgb.txt").read_text().splitlines() if not line.startswith("#")][:FRAMES]
-    for line in lines:
-        shutil.copy(SAMPLE / line.split()[1], folder / line.split()[1])
-    (folder / "rgb.txt").write_text("\n".join(lines) + "\n")
-    return folder
+    return write_short_tum(tmp_path_factory.mktemp("tum"), FRAMES)
 
 
 def test_run_writes_the_output_folder(short_tum: Path, tmp_path: Path, capsys) -> None:
