@@ -122,16 +122,17 @@ class LiveLoop:
         correction = np.eye(4)  # how this frame's snapshots moved the leading keyframe (world, Sim(3))
         for snapshot in self.worker.poll():
             moved = self._apply(snapshot)
+            closed = snapshot.loops_merged > self._loops_merged  # a merged PGO covered a new loop edge
             if moved is not None:
                 correction = moved @ correction
-                events.add(Event.LOOP_CLOSURE if snapshot.loops_merged > self._loops_merged else Event.POSE_GRAPH)
-            self.stats.loop_closures += int(snapshot.loops_merged > self._loops_merged)
+                events.add(Event.LOOP_CLOSURE if closed else Event.POSE_GRAPH)
+            self.stats.loop_closures += int(closed)
             self._loops_merged = max(self._loops_merged, snapshot.loops_merged)
         track = self._track(grey_view, frame.timestamp_ns)
         reference = None
         if not track.lost and events:  # the pose this frame would have had before the corrections
             reference = transform_pose(np.linalg.inv(correction), track.world_T_cam)
-        switched = self._hand_over(grey_view, track)
+        switched = self._hand_over(grey_view)
         if switched is not None:
             if reference is None and not track.lost:
                 reference = track.world_T_cam
@@ -173,7 +174,7 @@ class LiveLoop:
             self._since_loss = 0
         return track
 
-    def _hand_over(self, grey_view: np.ndarray, track: TrackResult) -> TrackResult | None:
+    def _hand_over(self, grey_view: np.ndarray) -> TrackResult | None:
         """Lead with the newest waiting anchor that this frame's tracks were seen in; its re-solved track.
 
         Also how tracking starts and comes back after a loss.
