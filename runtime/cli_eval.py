@@ -1,7 +1,8 @@
-"""`vista-edge eval EST GT`: absolute trajectory error of an estimate against ground truth.
+"""`vista-edge eval GROUNDTRUTH ESTIMATE`: absolute trajectory error of an estimate against ground truth.
 
-The numbers match evo's `evo_ape tum GT EST --align --correct_scale` (note the order: ours is
-estimate first). Parsing imports nothing heavy; matplotlib is imported only to draw the plot.
+The arguments and the numbers are evo's `evo_ape tum GT EST --align --correct_scale`; arguments
+that look swapped (a vista-edge output given as the ground truth) get a one-line warning.
+Parsing imports nothing heavy; matplotlib is imported only to draw the plot.
 """
 
 from __future__ import annotations
@@ -27,8 +28,10 @@ def build_parser() -> argparse.ArgumentParser:
         prog=PROGRAM,
         description="ATE RMSE of a TUM trajectory against ground truth, after timestamp association and alignment.",
     )
-    parser.add_argument("est", type=Path, help="estimated trajectory, TUM format 'timestamp tx ty tz qx qy qz qw'")
-    parser.add_argument("gt", type=Path, help="ground-truth trajectory, TUM format")
+    parser.add_argument(
+        "gt", type=Path, metavar="GROUNDTRUTH", help="reference trajectory, TUM format 'timestamp tx ty tz qx qy qz qw'"
+    )
+    parser.add_argument("est", type=Path, metavar="ESTIMATE", help="estimated trajectory, TUM format (evo's order)")
     parser.add_argument(
         "--align",
         choices=("sim3", "se3", "none"),
@@ -45,15 +48,19 @@ def build_parser() -> argparse.ArgumentParser:
         "--plot",
         type=Path,
         default=None,
-        help="PNG of the aligned trajectories (default: EST with .ate.png; with --json only when given)",
+        help="PNG of the aligned trajectories (default: ESTIMATE with .ate.png; with --json only when given)",
     )
     return parser
 
 
 def run(args: argparse.Namespace) -> int:
+    from runtime.eval_order import swapped_warning
     from vista_edge.evaluation import evaluate_ate
     from vista_edge.formats import read_tum
 
+    warning = swapped_warning(args.gt, args.est)
+    if warning is not None:
+        print(f"{PROGRAM}: warning: {warning}", file=sys.stderr)
     result = evaluate_ate(read_tum(args.est), read_tum(args.gt), align=args.align, max_dt=args.max_dt)
     # the numbers first: a plot that cannot be written must not cost them
     if args.json:
@@ -65,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     plot_path = plot_target(args.plot, default_plot)
     try:
-        draw_plot(result, plot_path, title=f"{args.est.name} vs {args.gt.name} ({args.align})")
+        draw_plot(result, plot_path, title=f"{args.est.name} against {args.gt.name} ({args.align})")
     except OutputError as err:
         if args.plot is not None:
             raise

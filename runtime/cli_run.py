@@ -33,7 +33,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=PROGRAM,
         description="Run ViSTA-SLAM on recorded input (or live, see the camera options).",
-        epilog="Evaluate a trajectory with: vista-edge eval EST GT; check providers and speed: vista-edge doctor",
+        epilog="Evaluate a trajectory with: vista-edge eval GROUNDTRUTH ESTIMATE; check providers and speed: "
+        "vista-edge doctor",
     )
     inputs = parser.add_mutually_exclusive_group()
     inputs.add_argument("--images", metavar="GLOB", help="image files, e.g. 'seq/*.png' (quote it)")
