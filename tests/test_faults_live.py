@@ -345,3 +345,33 @@ def test_a_bad_model_is_one_line_and_leaves_no_live_files(tum: Path, tmp_path: P
     assert_one_line_error(run, "does not exist")
     assert not (tmp_path / "out").exists()
     assert_no_temporaries(tmp_path / "out")
+
+
+def _keyframe_process(parent: int) -> int:
+    """The spawned keyframe child of `parent` (not multiprocessing's resource tracker)."""
+    for pid in session_processes(parent):
+        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")
+        if pid != parent and b"spawn_main" in cmdline:
+            return pid
+    raise AssertionError("no keyframe process")
+
+
+def test_a_keyframe_process_killed_mid_run_keeps_the_poses_and_says_why(tmp_path: Path) -> None:
+    from fault_harness import SAMPLE
+
+    out = tmp_path / "out"
+    with _udp_listener() as sock:
+        run = live_run(SAMPLE, out, udp_port=sock.getsockname()[1])
+        while json.loads(sock.recv(65535))["seq"] < KILL_AT_SEQ // 2:
+            pass
+        os.kill(_keyframe_process(run.process.pid), signal.SIGKILL)  # what the out-of-memory killer does
+        code = run.finish()
+    assert code == 2
+    assert_one_line_error(run, "the keyframe process died mid-run (killed by SIGKILL")
+    live = strict_json(out / "live_summary.json")
+    assert "killed by SIGKILL" in live["keyframe_process_error"]
+    rows = read_pose_csv(out / "live_poses.csv")
+    assert len(rows) == live["frames"]
+    assert max(int(row["seq"]) for row in rows) >= KILL_AT_SEQ // 2  # every pose sent before the kill
+    assert tracked_poses(out / "live_poses.tum") == live["tracked"]
+    assert_no_temporaries(out.parent)

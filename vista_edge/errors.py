@@ -38,5 +38,9 @@ class GraphError(VistaEdgeError):
     """A pose graph was given invalid nodes, edges, measurements or weights."""
 
 
+class KeyframeProcessError(VistaEdgeError):
+    """The live run's keyframe process (model and map) died: killed, out of memory, crashed."""
+
+
 class LinkError(VistaEdgeError):
     """A pose output link (serial port, UDP endpoint) is unusable."""

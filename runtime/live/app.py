@@ -43,7 +43,7 @@ from runtime.live.scale import MetricScale
 from runtime.live.summary import evaluate_stream, live_summary, write_live_summary
 from runtime.live.worker import KeyframeProcess
 from runtime.outputs.sample import close_all
-from vista_edge.errors import OutputError
+from vista_edge.errors import KeyframeProcessError, OutputError
 from vista_edge.phases import announce
 from vista_edge.staging import remove_stale_staging
 from vista_edge.stop import StopSignals, stop_signals
@@ -115,17 +115,27 @@ def close_on_stop(source: Any, signals: StopSignals, done: threading.Event) -> t
     return thread
 
 
-def run_frames(loop: LiveLoop, source: Any, signals: StopSignals, duration_s: float | None) -> None:
-    """Step every frame until the source ends, `duration_s` passes or a stop is requested."""
+def run_frames(
+    loop: LiveLoop, source: Any, signals: StopSignals, duration_s: float | None
+) -> KeyframeProcessError | None:
+    """Step every frame until the source ends, `duration_s` passes or a stop is requested.
+
+    A keyframe process that dies ends the loop too, returned rather than raised: the poses
+    streamed so far and the summary must still reach the disk.
+    """
     end = None if duration_s is None else time.monotonic() + duration_s
     if signals.requested:
-        return
+        return None
     for frame in source:
-        loop.step(frame)
+        try:
+            loop.step(frame)
+        except KeyframeProcessError as died:
+            return died
         if loop.stats.frames == 1:
             announce(PROGRAM, "frames")
         if signals.requested or (end is not None and time.monotonic() >= end):
-            return
+            return None
+    return None
 
 
 def link_label(sink: Any) -> str:
@@ -190,7 +200,7 @@ def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str
             wait_for_attitude(mavlink, options.level_wait_s, lambda: signals.requested)
         close_on_stop(source, signals, watching)
         start = time.perf_counter()
-        run_frames(loop, source, signals, options.duration_s)
+        died = run_frames(loop, source, signals, options.duration_s)
         wall = time.perf_counter() - start
         watching.set()
         source.close()
@@ -203,7 +213,10 @@ def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str
         summary["links"] = link_summaries(sinks)
         summary["pose_log_error"] = pose_log.error
         summary["accuracy"] = None
+        summary["keyframe_process_error"] = None if died is None else str(died)
         early_error = try_write_summary(summary, output)  # kept if the disk is full after the pipeline
+        if died is not None:
+            raise died
         finished = worker.stop(
             info,
             on_phase=lambda name: announce(PROGRAM, name),

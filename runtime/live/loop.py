@@ -116,11 +116,12 @@ class LiveLoop:
 
     def step(self, frame: Frame) -> PoseSample:
         start = time.perf_counter()
+        snapshots = self.worker.poll()  # first: a dead keyframe process raises before the frame counts
         self.stats.frames += 1
         grey_view = grey(crop_resize(frame.rgb))
         events: set[Event] = set()
         correction = np.eye(4)  # how this frame's snapshots moved the leading keyframe (world, Sim(3))
-        for snapshot in self.worker.poll():
+        for snapshot in snapshots:
             moved = self._apply(snapshot)
             closed = snapshot.loops_merged > self._loops_merged  # a merged PGO covered a new loop edge
             if moved is not None:

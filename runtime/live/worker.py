@@ -41,7 +41,7 @@ from typing import Any, Protocol
 
 from runtime.live.keyframes import MapSnapshot
 from runtime.sources.base import Frame
-from vista_edge.errors import VistaEdgeError
+from vista_edge.errors import KeyframeProcessError, VistaEdgeError
 from vista_edge.phases import HOLD_MAX_S
 from vista_edge.stop import STOP_SIGNALS, Abandoned
 
@@ -302,9 +302,10 @@ class KeyframeProcess:
             try:
                 kind, payload = self._conn.recv()
             except (EOFError, OSError):
+                died = self._death()
                 with self._lock:
                     if self._finished is None and self._error is None:
-                        self._error = RuntimeError("the keyframe process died (out of memory?)")
+                        self._error = died
                 break
             if kind == FINISHED:
                 self._finished = payload
@@ -355,6 +356,20 @@ class KeyframeProcess:
                     self._send((FRAME, frame))
             except (BrokenPipeError, OSError):
                 return  # the child is gone; the reader reports it
+
+    def _death(self) -> KeyframeProcessError:
+        """Why the child's pipe closed, in the words a user can act on."""
+        self._process.join(timeout=2.0)
+        code = self._process.exitcode
+        if code is not None and code < 0:
+            name = signal.Signals(-code).name
+            cause = f"killed by {name}" + (", as the kernel's out-of-memory killer does" if name == "SIGKILL" else "")
+        else:
+            cause = f"exit code {code}"
+        return KeyframeProcessError(
+            f"the keyframe process died mid-run ({cause}): the live poses and live_summary.json are kept, the map "
+            "and the pipeline's output folder are lost; check `dmesg` for the out-of-memory killer"
+        )
 
     @property
     def pid(self) -> int | None:
