@@ -6,6 +6,7 @@ Parsing imports nothing heavy; torch and onnx load only once the arguments are v
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -14,6 +15,7 @@ from vista_edge.contract import PRECISIONS
 from vista_edge.entry import run_entry_point
 from vista_edge.errors import ConfigError
 from vista_edge.stop import stop_signals
+from vista_edge.versions import add_version_argument, runtime_lines
 
 PROGRAM = "vista-export"
 DESCRIPTION = """\
@@ -85,7 +87,21 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--trust-pickle", action="store_true", help="allow arbitrary pickled objects (only for files you trust)"
     )
+    add_version_argument(parser, export_versions)
     return parser
+
+
+def export_versions() -> list[str]:
+    """`vista-export --version`: ours, torch and onnx (the exporter), onnxruntime (quantisation, verification)."""
+    first, *rest = runtime_lines(PROGRAM)
+    return [first, *(_library_line(name) for name in ("torch", "onnx")), *rest]
+
+
+def _library_line(name: str) -> str:
+    try:
+        return f"{name} {importlib.import_module(name).__version__}"
+    except ImportError:
+        return f"{name}: not installed (pip install -e '.[export,cpu]')"
 
 
 def parse_overrides(items: Sequence[str]) -> dict[str, object]:

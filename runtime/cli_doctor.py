@@ -20,6 +20,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from vista_edge.versions import add_version_argument, runtime_lines
+
 PROGRAM = "vista-edge doctor"
 
 
@@ -32,6 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--model", metavar="DIR", default=None, help="export folder (default: the bundled tiny model)")
     add_provider_arguments(parser)
     parser.add_argument("--repeat", type=int, default=5, help="timed runs per graph and provider (default 5)")
+    add_version_argument(parser, lambda: runtime_lines("vista-edge"))
     return parser
 
 

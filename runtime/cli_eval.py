@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 
 from vista_edge.errors import OutputError
 from vista_edge.json_safe import finite
+from vista_edge.versions import add_version_argument, runtime_lines
 
 if TYPE_CHECKING:
     from vista_edge.evaluation import AteResult
@@ -44,6 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     output = parser.add_mutually_exclusive_group()
     output.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     output.add_argument("--no-plot", action="store_true", help="print the table but draw no PNG")
+    add_version_argument(parser, lambda: runtime_lines("vista-edge"))
     parser.add_argument(
         "--plot",
         type=Path,

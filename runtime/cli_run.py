@@ -24,6 +24,7 @@ from runtime.run_summary import run_summary
 from vista_edge.output_folder import prepare_output_folder
 from vista_edge.phases import announce
 from vista_edge.stop import Abandoned, stop_signals
+from vista_edge.versions import add_version_argument, runtime_lines
 
 PROGRAM = "vista-edge"
 log = logging.getLogger("vista_edge")
@@ -51,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress line")
     parser.add_argument("--verbose", action="store_true", help="print every pass decision")
     add_live_arguments(parser)
+    add_version_argument(parser, lambda: runtime_lines(PROGRAM))
     return parser
 
 

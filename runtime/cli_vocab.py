@@ -14,12 +14,14 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from vista_edge.errors import InputError
+from vista_edge.versions import add_version_argument, runtime_lines
 
 PROGRAM = "vista-edge vocab"
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=PROGRAM, description="Bag-of-words vocabularies for loop closure.")
+    add_version_argument(parser, lambda: runtime_lines("vista-edge"))
     commands = parser.add_subparsers(dest="command", required=True)
     build = commands.add_parser("build", help="train a vocabulary from images (DBoW2/DBoW3 text format)")
     build.add_argument("images", nargs="+", type=Path, help="training images (PNG/JPEG), e.g. frames of a recording")
@@ -27,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     build.add_argument("-k", "--branching", type=int, default=10, help="children per node (default 10, as ORBvoc)")
     build.add_argument("-L", "--levels", type=int, default=4, help="tree depth (default 4; ORBvoc uses 6)")
     build.add_argument("--seed", type=int, default=0, help="clustering seed (default 0)")
+    add_version_argument(build, lambda: runtime_lines("vista-edge"))
     return parser
 
 
