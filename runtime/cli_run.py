@@ -20,6 +20,15 @@ from typing import Any
 from runtime.builds import check_single_build
 from runtime.inputs import choose_providers, open_frontend, open_source, provider_choice
 from runtime.live.options import add_live_arguments, wants_live
+from runtime.run_config import (
+    DEFAULT_OUTPUT,
+    ParserDefault,
+    config_origin,
+    config_yaml,
+    refused_keys,
+    resolve_output,
+    run_config,
+)
 from runtime.run_summary import run_summary
 from vista_edge.output_folder import prepare_output_folder
 from vista_edge.phases import announce
@@ -42,10 +51,21 @@ def build_parser() -> argparse.ArgumentParser:
     inputs.add_argument("--video", metavar="FILE", help="a video file (MP4, AVI …)")
     inputs.add_argument("--tum", metavar="DIR", help="a TUM RGB-D sequence folder (rgb.txt)")
     inputs.add_argument("--euroc", metavar="DIR", help="a EuRoC MAV sequence folder (mav0/cam0)")
-    parser.add_argument("-o", "--output", metavar="DIR", default="out", help="output folder (default: out)")
+    parser.add_argument(
+        "-o",
+        "--output",
+        metavar="DIR",
+        default=ParserDefault(DEFAULT_OUTPUT),
+        help="output folder (default: the config's output_dir, else out)",
+    )
     parser.add_argument("--overwrite", action="store_true", help="replace an earlier run in the output folder")
     parser.add_argument(
         "--config", metavar="PRESET|YAML", default=None, help="default, 7scenes, tumrgbd, live or a YAML file"
+    )
+    parser.add_argument(
+        "--print-config",
+        action="store_true",
+        help="print the effective config (preset, YAML, live preset for live options) as YAML and exit",
     )
     parser.add_argument("--model", metavar="DIR", default=None, help="export folder from vista-export (default: tiny)")
     add_provider_arguments(parser)
@@ -87,6 +107,13 @@ def configure_logging(verbose: bool, quiet: bool = False) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     configure_logging(args.verbose, args.quiet)
+    config = run_config(args)  # a bad config is one line before anything starts
+    args.output = resolve_output(args, config)
+    for line in refused_keys(config):
+        print(line, file=sys.stderr)
+    if args.print_config:
+        sys.stdout.write(config_yaml(config, args.output, config_origin(args)))
+        return 0
     check_single_build()  # two onnxruntime builds in one environment: one line, before anything starts
     choose_providers(provider_choice(args))  # a typo fails before anything opens; live jobs carry it
     announce(PROGRAM, "start")
@@ -101,12 +128,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 def run(args: argparse.Namespace) -> int:
     """The recorded run; returns 0, or 130 when a SIGINT stopped it."""
     from runtime.progress import ProgressLine
-    from vista_edge.config import load_config
     from vista_edge.outputs import collect_results, write_output_folder
     from vista_edge.sequence import SequenceRun
 
     signals = stop_signals()
-    config = load_config(args.config, {"verbose": True} if args.verbose else None)
+    config = run_config(args)
     source = open_source(args)
     announce(PROGRAM, "model")
     frontend = open_frontend(args.model, providers=provider_choice(args))

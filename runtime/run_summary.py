@@ -25,4 +25,5 @@ def run_summary(slam: Any, wall: float, interrupted: bool, restarted: bool, mode
         "restarted_in_stride": restarted,
         "model": model or str(DEFAULT_MODEL),
         "config": dataclasses.asdict(slam.config),
+        "loop_retrieval": slam.loop_retrieval,
     }

@@ -59,7 +59,7 @@ def test_presets_carry_the_official_values(preset: str) -> None:
     config = load_config(preset)
     for key, value in {**OFFICIAL[preset], **COMMON}.items():
         assert getattr(config, key) == value, key
-    assert config.pgo and config.loop_closure and config.vocab_path is None
+    assert config.pgo and config.loop_closure and config.vocab_path == "pretrains/ORBvoc.txt"  # the official value
 
 
 def test_dataclass_defaults_equal_the_default_preset() -> None:
@@ -69,7 +69,9 @@ def test_dataclass_defaults_equal_the_default_preset() -> None:
 def test_official_yaml_with_desktop_keys_loads(tmp_path) -> None:
     path = tmp_path / "official.yaml"
     path.write_text('device: "cuda"\nrerun_vis: False\nSTA_pretrain_path: x.pth\nrandom_seed: 43\nstride: 7\n')
-    assert load_config(path).stride == 7
+    config = load_config(path)
+    assert config.stride == 7  # kept, never dropped: the run honours or refuses each (tests/test_cli_config.py)
+    assert (config.device, config.STA_pretrain_path, config.random_seed) == ("cuda", "x.pth", 43)
 
 
 def test_overrides_and_dict_coercion() -> None:

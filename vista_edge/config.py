@@ -21,20 +21,6 @@ from vista_edge.errors import ConfigError
 
 PRESETS = ("default", "7scenes", "tumrgbd", "live")
 KEYFRAME_MODES = ("flow", "stride", "flow_stride")
-# Official keys that only configure the desktop tooling (CUDA device, rerun viewer, checkpoint
-# path, output folder, torch seed): accepted so that official YAML files load, then ignored.
-IGNORED_OFFICIAL_KEYS = frozenset(
-    {
-        "device",
-        "rerun_vis",
-        "rerun_url",
-        "rerun_save",
-        "rerun_vis_view_max",
-        "output_dir",
-        "STA_pretrain_path",
-        "random_seed",
-    }
-)
 
 
 @dataclass(frozen=True)
@@ -59,10 +45,23 @@ class SlamConfig:
     stride: int = 25
     flow_thres: float = 5.0
     pgo_every: int = 500
+    vocab_path: str | None = "pretrains/ORBvoc.txt"  # missing: token retrieval (vista_edge.loops.selection)
     # vista-edge keys
-    vocab_path: str | None = None
     pgo: bool = True
     loop_closure: bool = True
+    # official keys of the desktop run, kept so that none is silently dropped: output_dir is the
+    # output folder when -o is not given; the CLI refuses the others in one line each (runtime/run_config.py)
+    output_dir: str | None = None
+    device: str | None = None
+    STA_pretrain_path: str | None = None
+    random_seed: int | None = None
+    # the official Rerun view (runtime/viz): rerun_vis streams to rerun_url, or serves the web viewer
+    # from the robot when it is unset; rerun_save records <output>/rerun_recording.rrd; the newest
+    # rerun_vis_view_max keyframes keep their full point cloud. `--viz` overrides the first three.
+    rerun_vis: bool = False
+    rerun_url: str | None = None
+    rerun_save: bool = False
+    rerun_vis_view_max: int = 10
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
@@ -76,7 +75,7 @@ class SlamConfig:
             raise ConfigError(f"config key 'rel_pose_thres' is {self.rel_pose_thres}: use a pose confidence in [0, 1]")
         if self.point_conf_thres < 0.0 or self.flow_thres < 0.0:
             raise ConfigError("config keys 'point_conf_thres' and 'flow_thres' must be >= 0")
-        for name in ("max_view_num", "neighbor_edge_num", "stride", "pgo_every"):
+        for name in ("max_view_num", "neighbor_edge_num", "stride", "pgo_every", "rerun_vis_view_max"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"config key {name!r} is {getattr(self, name)}: use an integer >= 1")
         for name in ("loop_edge_num", "loop_dist_min", "loop_nms", "loop_cand_thresh_neighbor"):
@@ -171,8 +170,6 @@ def _known_keys(values: Mapping[str, Any], origin: str) -> dict[str, Any]:
     names = [field.name for field in dataclasses.fields(SlamConfig)]
     known: dict[str, Any] = {}
     for key, value in values.items():
-        if key in IGNORED_OFFICIAL_KEYS:
-            continue
         if key not in names:
             close = difflib.get_close_matches(str(key), names, n=1)
             hint = f"did you mean {close[0]!r}?" if close else f"valid keys: {', '.join(names)}"
@@ -192,6 +189,8 @@ def _check_value(name: str, value: Any, annotation: str) -> None:
         ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
     elif annotation == "str":
         ok = isinstance(value, str)
+    elif annotation == "int | None":
+        ok = value is None or (isinstance(value, int) and not isinstance(value, bool))
     else:  # str | None
         ok = value is None or isinstance(value, str)
     if not ok:

@@ -157,6 +157,8 @@ class Slam:
         self.frontend = frontend
         self.timer = StageTimer()
         self.keyframer = self._make_keyframer(total_frames)
+        # what loop retrieval ran, for the summaries (`vista_edge.loops.selection.RetrievalRecord`)
+        self.loop_retrieval: dict = {"retrieval": "none", "vocab_path": self.config.vocab_path}
         self.loop_detector = self._make_loop_detector(retrieval) if self.config.loop_closure else None
         # a view gains neighbour nodes until neighbor_edge_num later views exist: estimate its K after that
         self.graph = ViewGraph(
@@ -192,11 +194,14 @@ class Slam:
         return FlowKeyframer(self.config.flow_thres)
 
     def _make_loop_detector(self, retrieval: object | None) -> object:
-        from vista_edge.loops import BowRetrieval, LoopDetector, TokenRetrieval
+        from vista_edge.loops import LoopDetector
+        from vista_edge.loops.selection import RetrievalRecord, choose_retrieval
 
         if retrieval is None:
-            vocab = self.config.vocab_path
-            retrieval = BowRetrieval.from_vocabulary(vocab) if vocab else TokenRetrieval()
+            retrieval, record = choose_retrieval(self.config.vocab_path)
+        else:
+            record = RetrievalRecord(type(retrieval).__name__, None)  # the caller's own
+        self.loop_retrieval = record.to_json()
         cfg = self.config
         return LoopDetector(
             retrieval,

@@ -209,7 +209,7 @@ def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str
         pose_log.close()  # the live poses reach the disk before the pipeline's large files
         summary = live_summary(loop, source, wall, signals.first, worker)
         info = {"wall_seconds": wall, "interrupted": signals.first is not None, "live": dict(summary)}
-        summary.update(keyframe_process=None, final_pgo_abandoned=None, pipeline_write_error=None)
+        summary.update(keyframe_process=None, final_pgo_abandoned=None, pipeline_write_error=None, loop_retrieval=None)
         summary["links"] = link_summaries(sinks)
         summary["pose_log_error"] = pose_log.error
         summary["accuracy"] = None
@@ -237,6 +237,7 @@ def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str
     summary["keyframe_process"] = finished
     summary["final_pgo_abandoned"] = finished["final_pgo_abandoned"]
     summary["pipeline_write_error"] = finished["write_error"]
+    summary["loop_retrieval"] = finished["loop_retrieval"]  # dbow (which vocabulary) or tokens
     summary["links"] = link_summaries(sinks)
     summary["accuracy"] = evaluate_stream(args, output)
     summary_error = try_write_summary(summary, output)

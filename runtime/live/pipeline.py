@@ -9,6 +9,7 @@ callable) replaces the ONNX frontend with any object following `vista_edge.front
 from __future__ import annotations
 
 import importlib
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -73,6 +74,8 @@ class SlamJob:
     def build(self) -> SlamBackend:
         from vista_edge.slam import Slam
 
+        # warnings of the keyframe side (the loop-retrieval fallback) print as in the parent: `vista-edge: …`
+        logging.basicConfig(format="vista-edge: %(message)s", level=logging.WARNING)
         if self.frontend_factory is not None:
             frontend = resolve_factory(self.frontend_factory)()
         else:
@@ -133,4 +136,5 @@ class SlamJob:
             "pgo_runs": stats.pgo_runs,
             "final_pgo_abandoned": abandoned,
             "write_error": write_error,
+            "loop_retrieval": slam.loop_retrieval,
         }

@@ -1,6 +1,7 @@
 # ViSTA-SLAM preset: the official configs/7scenes.yaml values (zhangganlin/vista-slam).
-# Official keys that have no meaning on the device (device, rerun_*, output_dir, STA_pretrain_path,
-# random_seed) are accepted in any config file and ignored; the model comes from `--model DIR`.
+# Official keys of the desktop run are accepted in any config file: output_dir is the output folder
+# when -o is not given; device, STA_pretrain_path and random_seed are refused in one line each (the
+# model comes from `--model DIR`, providers from `--providers`); rerun_* drive the Rerun view (README: See the map).
 verbose: false
 max_view_num: 400
 neighbor_edge_num: 2
@@ -14,10 +15,11 @@ keyframe_detection: stride
 stride: 5
 flow_thres: 5.0
 pgo_every: 500
+# DBoW loop retrieval with the official vocabulary (it ships with the official repository); when the
+# file is missing, the run uses token retrieval and says so in one line. null = token retrieval.
+vocab_path: pretrains/ORBvoc.txt
 
 # vista-edge keys.
-# Official value pretrains/ORBvoc.txt; null = vocabulary-free loop retrieval from encoder tokens.
-vocab_path: null
 # Ablations of the paper's study: false chains relative poses without optimisation / skips loops.
 pgo: true
 loop_closure: true

@@ -1,0 +1,81 @@
+"""The config a run uses, the official run-level keys, and `--print-config`.
+
+Recorded runs start from the named preset or YAML (`default` when none); live runs from the
+`live` preset with a YAML on top (`runtime.live.pipeline.live_config`). Of the official keys that
+configure the desktop run, `output_dir` is honoured (the output folder when `-o` is not given;
+`-o` wins, and says so when they differ); `device`, `STA_pretrain_path` and `random_seed` cannot
+mean anything here, so each one given is refused in one line naming what to use instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from typing import Any
+
+PROGRAM = "vista-edge"
+DEFAULT_OUTPUT = "out"
+
+
+class ParserDefault(str):
+    """The `-o` default, marked so that an explicit `-o out` can be told from no `-o`."""
+
+
+REFUSED = {
+    "device": "choose the execution providers with --providers (default: tensorrt,cuda,cpu, whichever this "
+    "onnxruntime build has)",
+    "STA_pretrain_path": "the runtime runs ONNX exports: export the checkpoint with vista-export and pass --model DIR",
+    "random_seed": "nothing in vista-edge's pipeline draws random numbers, so there is nothing to seed",
+}
+
+
+def run_config(args: argparse.Namespace) -> Any:
+    """The `SlamConfig` of this command line (live preset for live runs), `--verbose` applied."""
+    from runtime.live.options import wants_live
+    from runtime.live.pipeline import live_config
+    from vista_edge.config import load_config
+
+    config = live_config(args.config) if wants_live(args) else load_config(args.config)
+    return config.replace(verbose=True) if args.verbose else config
+
+
+def resolve_output(args: argparse.Namespace, config: Any) -> str:
+    """`-o` if given, else the config's `output_dir`, else `out`; one line when `-o` overrides the config."""
+    given = not isinstance(args.output, ParserDefault)
+    if config.output_dir is None:
+        return str(args.output)
+    if not given:
+        return config.output_dir
+    if str(args.output) != config.output_dir:
+        print(f"{PROGRAM}: -o {args.output} wins over the config's output_dir {config.output_dir}", file=sys.stderr)
+    return str(args.output)
+
+
+def refused_keys(config: Any) -> list[str]:
+    """One line per official desktop key the config sets that a robot run cannot honour."""
+    return [
+        f"{PROGRAM}: config key {key!r} ({getattr(config, key)!r}) is not used: {fix}"
+        for key, fix in REFUSED.items()
+        if getattr(config, key) is not None
+    ]
+
+
+def config_origin(args: argparse.Namespace) -> str:
+    """Where the config came from, in words: `preset live + my.yaml`, `preset default`, `my.yaml`."""
+    from runtime.live.options import wants_live
+    from vista_edge.config import PRESETS
+
+    name = args.config or ("live" if wants_live(args) else "default")
+    if wants_live(args) and name != "live":
+        return f"preset live + {name}" if name not in PRESETS else f"preset {name}"
+    return f"preset {name}" if name in PRESETS else name
+
+
+def config_yaml(config: Any, output: str, origin: str) -> str:
+    """The effective config as YAML with the official key names, `output_dir` the folder the run writes."""
+    import yaml
+
+    values = dataclasses.asdict(config) | {"output_dir": output}
+    header = f"# {PROGRAM} effective config ({origin}); run with it: --config FILE\n"
+    return header + yaml.safe_dump(values, sort_keys=False, default_flow_style=False)
