@@ -70,6 +70,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--model", metavar="DIR", default=None, help="export folder from vista-export (default: tiny)")
     add_provider_arguments(parser)
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress line")
+    parser.add_argument(
+        "--log-file",
+        metavar="PATH",
+        help="also append everything the run prints (warnings, errors, summary) to PATH, timestamped",
+    )
     parser.add_argument("--verbose", action="store_true", help="print every pass decision")
     add_live_arguments(parser)
     add_version_argument(parser, lambda: runtime_lines(PROGRAM))
@@ -106,6 +111,10 @@ def configure_logging(verbose: bool, quiet: bool = False) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.log_file:
+        from runtime.log_file import start_log_file
+
+        start_log_file(args.log_file, list(sys.argv[1:] if argv is None else argv))
     configure_logging(args.verbose, args.quiet)
     config = run_config(args)  # a bad config is one line before anything starts
     args.output = resolve_output(args, config)

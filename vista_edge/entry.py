@@ -17,6 +17,12 @@ from vista_edge.stop import Stopped, reset_stop_signals
 
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130
+_CLOSE_AT_EXIT: list[Callable[[], None]] = []
+
+
+def close_at_exit(callback: Callable[[], None]) -> None:
+    """Call `callback` once the entry point has printed its last line (so a --log-file copy keeps it)."""
+    _CLOSE_AT_EXIT.append(callback)
 
 
 def run_entry_point(program: str, main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None) -> int:
@@ -35,5 +41,7 @@ def run_entry_point(program: str, main: Callable[[Sequence[str] | None], int], a
         print(f"{program}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     finally:
+        while _CLOSE_AT_EXIT:
+            _CLOSE_AT_EXIT.pop()()
         signals.uninstall()
         signal.signal(signal.SIGXFSZ, previous_xfsz)
