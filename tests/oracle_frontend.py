@@ -27,7 +27,7 @@ from vista_edge.preprocess import crop_resize
 if str(SCENES_TOOL) not in sys.path:
     sys.path.insert(0, str(SCENES_TOOL))
 
-from oracle import OracleFrontend  # the tool is a folder of scripts, not a package
+from oracle import OracleFrontend, OracleNoise  # the tool is a folder of scripts, not a package
 
 LEGACY_CACHE = REPO / ".cache" / "scenes"  # where renders lived before the user cache
 
@@ -102,8 +102,8 @@ class OracleView(EncodedView):
 class OracleAdapter:
     """`Frontend` over `OracleFrontend`: encode -> frame index, associate -> one oracle pass."""
 
-    def __init__(self, folder: Path, seed: int = 0) -> None:
-        self.oracle = OracleFrontend(str(folder), seed=seed, edge=EDGE_TRIM)
+    def __init__(self, folder: Path, seed: int = 0, noise: OracleNoise | None = None) -> None:
+        self.oracle = OracleFrontend(str(folder), seed=seed, noise=noise, edge=EDGE_TRIM)
         self.sequence = self.oracle.seq
         self._index_of: dict[str, int] = {}
         self._next_unhashed = 0
