@@ -30,6 +30,7 @@ from runtime.run_config import (
     run_config,
 )
 from runtime.run_summary import run_summary
+from runtime.viz.options import add_viz_argument, remove_earlier_recording, viz_options
 from vista_edge.output_folder import prepare_output_folder
 from vista_edge.phases import announce
 from vista_edge.stop import Abandoned, stop_signals
@@ -77,6 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--verbose", action="store_true", help="print every pass decision")
     add_live_arguments(parser)
+    add_viz_argument(parser)
     add_version_argument(parser, lambda: runtime_lines(PROGRAM))
     return parser
 
@@ -125,18 +127,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     check_single_build()  # two onnxruntime builds in one environment: one line, before anything starts
     choose_providers(provider_choice(args))  # a typo fails before anything opens; live jobs carry it
+    viz = viz_options(args, config)  # a bad --viz or rerun_* key: one line before anything opens
     announce(PROGRAM, "start")
+    remove_earlier_recording(viz, args.overwrite)
     prepare_output_folder(args.output, overwrite=args.overwrite)
+    from runtime.viz.logger import start_viz
+
+    viewer = start_viz(viz, config.point_conf_thres)  # ports and files open here; None: rerun never imported
     if wants_live(args):
         from runtime.live.app import run_live
 
-        return run_live(args)  # the same deferred stop path: the live loop checks the signals itself
-    return run(args)
+        return run_live(args, viz=viewer)  # the same deferred stop path: the live loop checks the signals itself
+    return run(args, viewer)
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace, viz: Any = None) -> int:
     """The recorded run; returns 0, or 130 when a SIGINT stopped it."""
     from runtime.progress import ProgressLine
+    from runtime.viz.logger import end_viz
+    from runtime.viz.recorded import RecordedViz
     from vista_edge.outputs import collect_results, write_output_folder
     from vista_edge.sequence import SequenceRun
 
@@ -147,6 +156,7 @@ def run(args: argparse.Namespace) -> int:
     frontend = open_frontend(args.model, providers=provider_choice(args))
     total = source.expected_frames()
     progress = ProgressLine(total, enabled=not args.quiet)
+    shown = RecordedViz(viz) if viz is not None else None
 
     def frames() -> Any:
         for frame in source:
@@ -160,6 +170,8 @@ def run(args: argparse.Namespace) -> int:
         if result.frame_index == 0:
             announce(PROGRAM, "frames")
         progress.update(slam, result)
+        if shown is not None:
+            shown.step(slam, result)
 
     sequence = SequenceRun(frontend, config, frames, total_frames=total, on_step=on_step)
     start = time.perf_counter()
@@ -169,6 +181,8 @@ def run(args: argparse.Namespace) -> int:
         source.close()
     progress.close()
     abandoned = final_pgo(sequence.slam)
+    if shown is not None:
+        shown.finish(sequence.slam)  # the map snaps to the final poses
     wall = time.perf_counter() - start
     slam = sequence.slam
     summary = run_summary(slam, wall, signals.first is not None, sequence.restarted_in_stride, args.model)
@@ -186,7 +200,9 @@ def run(args: argparse.Namespace) -> int:
             f"{wall:.1f} s -> {args.output}/",
             file=sys.stderr,
         )
-    return signals.exit_code
+    code = signals.exit_code
+    end_viz(viz, lambda: signals.requested)  # everything is written: a web viewer may stay up until Ctrl-C
+    return code
 
 
 def final_pgo(slam: Any) -> bool:
