@@ -11,9 +11,10 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from vista_edge.contract import PRECISIONS
+from vista_edge.contract import PRECISIONS, ROLES
 from vista_edge.entry import run_entry_point
 from vista_edge.errors import ConfigError
+from vista_edge.progress_bar import ProgressBar
 from vista_edge.stop import stop_signals
 from vista_edge.versions import add_version_argument, runtime_lines
 
@@ -87,6 +88,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--trust-pickle", action="store_true", help="allow arbitrary pickled objects (only for files you trust)"
     )
+    parser.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="a bar of the export's stages on stderr (default: only on a terminal; off one, plain lines)",
+    )
     add_version_argument(parser, export_versions)
     return parser
 
@@ -128,27 +135,37 @@ def run(args: argparse.Namespace) -> int:
     if args.calibration_images is not None and args.precision != "int8":
         raise ConfigError(f"--calibration-images applies to --precision int8 only (not {args.precision})")
     check_export_folder(output, args.overwrite)  # before the checkpoint loads: a refusal costs nothing
-    pairs: tuple = ()
-    if args.calibration_images is not None:
-        from export.precision import calibration_views, view_pairs
+    progress = ProgressBar(export_steps(args), PROGRAM, enabled=args.progress)
+    try:
+        pairs: tuple = ()
+        if args.calibration_images is not None:
+            from export.precision import calibration_views, view_pairs
 
-        with stage(print, "read calibration frames"):
-            pairs = tuple(view_pairs(calibration_views(args.calibration_images)))
-        print(f"  {len(pairs) + 1} frames of {args.calibration_images}, {len(pairs)} pairs")
-    request = ExportRequest(output, args.precision, args.verify, args.force, args.overwrite, pairs)
-    with stage(print, "load checkpoint" if not args.tiny else "generate tiny weights"):
-        if args.tiny:
-            state = tiny_state_dict(DEFAULT_SEED if args.seed is None else args.seed)
-            model, _ = build_model(state, overrides, "tiny model")
-            checkpoint_sha256 = state_digest(state)
-        else:
-            loaded = load_checkpoint(args.checkpoint, overrides, trust_pickle=args.trust_pickle)
-            model, checkpoint_sha256 = loaded.model, loaded.sha256
-    result = export_model(model, checkpoint_sha256, request)
+            with stage(progress, "read calibration frames"):
+                pairs = tuple(view_pairs(calibration_views(args.calibration_images)))
+            progress(f"  {len(pairs) + 1} frames of {args.calibration_images}, {len(pairs)} pairs")
+        request = ExportRequest(output, args.precision, args.verify, args.force, args.overwrite, pairs)
+        with stage(progress, "load checkpoint" if not args.tiny else "generate tiny weights"):
+            if args.tiny:
+                state = tiny_state_dict(DEFAULT_SEED if args.seed is None else args.seed)
+                model, _ = build_model(state, overrides, "tiny model")
+                checkpoint_sha256 = state_digest(state)
+            else:
+                loaded = load_checkpoint(args.checkpoint, overrides, trust_pickle=args.trust_pickle)
+                model, checkpoint_sha256 = loaded.model, loaded.sha256
+        result = export_model(model, checkpoint_sha256, request, progress)
+    finally:
+        progress.close()
     if not args.verify:
         print("  not verified against PyTorch (--no-verify)")
     print(f"wrote {result.output_dir}/ ({args.precision}); use it with OnnxFrontend('{result.output_dir}')")
     return 0
+
+
+def export_steps(args: argparse.Namespace) -> int:
+    """The stages `run` will go through: calibration frames, load, one per graph, verification(s), write."""
+    calibrated = args.calibration_images is not None
+    return calibrated + 1 + len(ROLES) + args.verify * (1 + calibrated) + 1
 
 
 def _main(argv: Sequence[str] | None) -> int:

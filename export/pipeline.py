@@ -43,10 +43,11 @@ from vista_edge.errors import ModelError, OutputError
 from vista_edge.output_folder import nearest_existing, remove_entries, require_writable
 from vista_edge.phases import announce
 from vista_edge.preprocess import normalize
+from vista_edge.progress_bar import ProgressBar
 from vista_edge.staging import publish, remove_stale_staging, staged_folder
 from vista_edge.stop import stop_signals
 
-Progress = Callable[[str], None]
+Progress = Callable[[str], None]  # `print`, or a ProgressBar, which also shows each stage as it runs
 
 
 @dataclass(frozen=True)
@@ -75,9 +76,13 @@ def stage(progress: Progress, name: str) -> Iterator[None]:
     """One progress line per stage, with its wall time; a stop signal that an import swallowed ends it here."""
     stop_signals().check()
     announce("vista-export", name)
+    if isinstance(progress, ProgressBar):
+        progress.begin(name)
     start = time.perf_counter()
     yield
     progress(f"{name:<28} {time.perf_counter() - start:7.1f} s")
+    if isinstance(progress, ProgressBar):
+        progress.advance()
 
 
 def _graph_file(role: str) -> str:
@@ -128,7 +133,11 @@ def export_model(
                     if role == POINT_HEAD and request.precision == "int8"
                     else ()
                 )
-                proto = convert(trace_to_onnx(role, model), request.precision, calibration)
+                traced = trace_to_onnx(role, model)
+                if isinstance(progress, ProgressBar) and request.precision != "fp32":
+                    progress.note(f"export {role}: {'quantise' if request.precision == 'int8' else 'convert'}")
+                proto = convert(traced, request.precision, calibration)
+                del traced
                 stamp_metadata(proto, draft.graph_metadata(role))
                 onnx.checker.check_model(proto)
                 save_graph(proto, staging / _graph_file(role))

@@ -12,6 +12,7 @@ import glob
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from vista_edge.errors import InputError
 from vista_edge.versions import add_version_argument, runtime_lines
@@ -29,6 +30,12 @@ def build_parser() -> argparse.ArgumentParser:
     build.add_argument("-k", "--branching", type=int, default=10, help="children per node (default 10, as ORBvoc)")
     build.add_argument("-L", "--levels", type=int, default=4, help="tree depth (default 4; ORBvoc uses 6)")
     build.add_argument("--seed", type=int, default=0, help="clustering seed (default 0)")
+    build.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="a bar of images read and tree levels clustered on stderr (default: only on a terminal)",
+    )
     add_version_argument(build, lambda: runtime_lines("vista-edge"))
     return parser
 
@@ -37,23 +44,47 @@ def run(args: argparse.Namespace) -> int:
     import cv2
 
     from vista_edge.loops import save_vocabulary, train_vocabulary
-    from vista_edge.loops.orb import orb_descriptors
-    from vista_edge.preprocess import crop_resize, grey
+    from vista_edge.progress_bar import ProgressBar
 
-    extractor = cv2.ORB_create()
-    descriptor_sets = []
-    for path in expand_images(args.images):
-        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if bgr is None:
-            raise InputError(f"cannot read image {path}: pass PNG or JPEG files")
-        view = crop_resize(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
-        descriptor_sets.append(orb_descriptors(grey(view), extractor))
-    vocabulary = train_vocabulary(descriptor_sets, branching=args.branching, depth=args.levels, seed=args.seed)
-    save_vocabulary(vocabulary, args.output)
+    paths = expand_images(args.images)
+    progress = ProgressBar(len(paths) + 2, PROGRAM, enabled=args.progress)  # images, clustering, writing
+    try:
+        extractor = cv2.ORB_create()
+        descriptor_sets = [image_descriptors(path, extractor, progress) for path in paths]
+        progress.begin("cluster")
+        vocabulary = train_vocabulary(
+            descriptor_sets,
+            branching=args.branching,
+            depth=args.levels,
+            seed=args.seed,
+            on_level=lambda level: progress.note(f"cluster level {level}/{args.levels}"),
+        )
+        progress.advance()
+        progress.begin(f"write {args.output}")
+        save_vocabulary(vocabulary, args.output)
+        progress.advance()
+    finally:
+        progress.close()
     features = sum(len(d) for d in descriptor_sets)
     print(f"{args.output}: {vocabulary.n_words} words from {features} ORB features of {len(descriptor_sets)} images")
     print(f"use it for loop closure with the setting vocab_path: {args.output}")
     return 0
+
+
+def image_descriptors(path: Path, extractor: Any, progress: Any) -> Any:
+    """ORB descriptors of one training image, preprocessed as a keyframe (224 crop, grey)."""
+    import cv2
+
+    from vista_edge.loops.orb import orb_descriptors
+    from vista_edge.preprocess import crop_resize, grey
+
+    progress.begin(f"ORB {path.name}")
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise InputError(f"cannot read image {path}: pass PNG or JPEG files")
+    descriptors = orb_descriptors(grey(crop_resize(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))), extractor)
+    progress.advance()
+    return descriptors
 
 
 def expand_images(items: Sequence[Path]) -> list[Path]:

@@ -7,7 +7,7 @@ centres, recursion to depth L; leaves are words, weighted by IDF = log(N_images 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -27,8 +27,12 @@ def train_vocabulary(
     scoring: Scoring = Scoring.L1,
     weighting: Weighting = Weighting.TF_IDF,
     seed: int = 0,
+    on_level: Callable[[int], None] | None = None,
 ) -> Vocabulary:
-    """A vocabulary from per-image (M_i, 32) uint8 ORB descriptor arrays (one array per training image)."""
+    """A vocabulary from per-image (M_i, 32) uint8 ORB descriptor arrays (one array per training image).
+
+    `on_level(level)` is called as the clustering starts each tree level (1..depth), for a progress display.
+    """
     if not (1 < branching <= 20 and 1 <= depth <= 10):
         raise InputError(f"vocabulary shape k={branching}, L={depth} is out of range: use 2 <= k <= 20, 1 <= L <= 10")
     if scoring not in SUPPORTED_SCORING:
@@ -42,8 +46,12 @@ def train_vocabulary(
     rng = np.random.default_rng(seed)
     parents, descriptors, is_leaf = [-1], [np.zeros(DESCRIPTOR_BYTES, np.uint8)], [False]
     pending = [(0, np.arange(len(features)), 1)]  # (node, member rows, level of its children)
+    reported = 0
     while pending:
-        node, members, level = pending.pop(0)
+        node, members, level = pending.pop(0)  # breadth first: levels in order
+        if on_level is not None and level > reported:
+            reported = level
+            on_level(level)
         centres, labels = _k_majority(features[members], branching, rng)
         for cluster, centre in enumerate(centres):
             child = len(parents)
