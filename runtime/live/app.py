@@ -116,21 +116,24 @@ def close_on_stop(source: Any, signals: StopSignals, done: threading.Event) -> t
 
 
 def run_frames(
-    loop: LiveLoop, source: Any, signals: StopSignals, duration_s: float | None
+    loop: LiveLoop, source: Any, signals: StopSignals, duration_s: float | None, viz: Any = None
 ) -> KeyframeProcessError | None:
     """Step every frame until the source ends, `duration_s` passes or a stop is requested.
 
     A keyframe process that dies ends the loop too, returned rather than raised: the poses
-    streamed so far and the summary must still reach the disk.
+    streamed so far and the summary must still reach the disk. `viz` (a `runtime.viz.live.LiveViz`)
+    gets every frame after its step.
     """
     end = None if duration_s is None else time.monotonic() + duration_s
     if signals.requested:
         return None
     for frame in source:
         try:
-            loop.step(frame)
+            sample = loop.step(frame)
         except KeyframeProcessError as died:
             return died
+        if viz is not None:
+            viz.frame(frame, sample, loop)
         if loop.stats.frames == 1:
             announce(PROGRAM, "frames")
         if signals.requested or (end is not None and time.monotonic() >= end):
@@ -156,25 +159,33 @@ def print_latency(sinks: list[Any]) -> None:
             )
 
 
-def make_job(args: argparse.Namespace, frontend_factory: Any) -> SlamJob:
+def make_job(args: argparse.Namespace, frontend_factory: Any, viz: bool = False) -> SlamJob:
     factory = frontend_factory if frontend_factory is not None else getattr(args, "frontend_factory", None)
     return SlamJob(
         output=Path(args.output),
         model=args.model,
         config=args.config,
         frontend_factory=factory,  # its module is importable there: a spawned child gets our sys.path
+        viz=viz,
     )
 
 
-def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str | None = None) -> int:
-    """Run the live loop; 0, or 130 after SIGINT (SIGTERM / SIGHUP are normal stops); outputs are always written."""
+def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str | None = None, viz: Any = None) -> int:
+    """Run the live loop; 0, or 130 after SIGINT (SIGTERM / SIGHUP are normal stops); outputs are always written.
+
+    `viz`: a started `runtime.viz.logger.VizLogger` (--viz), fed off the frame loop."""
     signals = stop_signals()
     options = live_options(args)
     mounting = parse_mounting(options.mount, options.lever_arm)
     output = Path(args.output)
     # Start the keyframe process first: it loads the model meanwhile; a missing camera below
     # still fails at once (and ends it).
-    worker = KeyframeProcess(make_job(args, frontend_factory))
+    worker = KeyframeProcess(make_job(args, frontend_factory, viz=viz is not None))
+    shown = None
+    if viz is not None:
+        from runtime.viz.live import LiveViz
+
+        shown = LiveViz(viz)
     announce(PROGRAM, "model")
     source = pose_log = None
     sinks: list[Any] = []
@@ -188,7 +199,7 @@ def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str
         # Without a scale source, SLAM units (allowed for non-FC consumers or with --allow-unscaled).
         fixed = options.scale if options.scale is not None else (None if options.has_scale_source else 1.0)
         loop = LiveLoop(
-            worker,
+            worker if shown is None else shown.watch(worker),
             sinks,
             mounting,
             MetricScale(fixed=fixed),
@@ -200,7 +211,7 @@ def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str
             wait_for_attitude(mavlink, options.level_wait_s, lambda: signals.requested)
         close_on_stop(source, signals, watching)
         start = time.perf_counter()
-        died = run_frames(loop, source, signals, options.duration_s)
+        died = run_frames(loop, source, signals, options.duration_s, shown)
         wall = time.perf_counter() - start
         watching.set()
         source.close()
@@ -251,6 +262,10 @@ def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str
         file=sys.stderr,
     )
     print_latency(sinks)
+    if viz is not None:
+        from runtime.viz.logger import end_viz
+
+        end_viz(viz, lambda: signals.requested)  # a web viewer may stay up until Ctrl-C
     failures = [text for text in (pose_log_failure(pose_log), finished["write_error"], summary_error) if text]
     if failures:
         raise OutputError("; ".join(failures))

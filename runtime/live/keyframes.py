@@ -41,6 +41,19 @@ class MapSnapshot:
     loops_merged: int
     keyframes: int
     metric_ratio: float | None = None
+    detail: MapDetail | None = None
+
+
+@dataclass(frozen=True)
+class MapDetail:
+    """What only the live view (`--viz`) needs, sent when the job asks for it: the anchor's RGB view
+    (224, 224, 3); every keyframe's first-node Sim(3) pose when the pose graph moved them (None
+    otherwise); every accepted loop edge when their count rose (None otherwise); seconds per stage."""
+
+    image_rgb: np.ndarray | None
+    world_T_keyframes: Mapping[int, np.ndarray] | None
+    loop_edges: tuple[tuple[int, int], ...] | None
+    stage_seconds: Mapping[str, float]
 
 
 class SlamBackend:
@@ -48,12 +61,15 @@ class SlamBackend:
 
     The queue of deferred units stays within `max_queued`: past it, the oldest extra neighbour
     passes are shed (loop searches and PGOs never are), so anchors do not wait behind it.
+    With `detail`, every snapshot also carries a `MapDetail` for the live view.
     """
 
-    def __init__(self, slam, max_queued: int = MAX_QUEUED_UNITS) -> None:
+    def __init__(self, slam, max_queued: int = MAX_QUEUED_UNITS, *, detail: bool = False) -> None:
         self.slam = slam
         self.max_queued = max_queued
+        self.detail = detail
         self._generation = 0
+        self._loops_sent = 0
 
     @property
     def backlog(self) -> int:
@@ -91,19 +107,33 @@ class SlamBackend:
         self.slam.shed_deferred_passes(self.max_queued)
         if anchor is None and not step.optimized:
             return None
-        return self._snapshot(anchor, ratio)
+        return self._snapshot(anchor, ratio, moved=step.optimized)
 
     def run_deferred(self) -> MapSnapshot | None:
         """One queued unit; a snapshot when it (or a finished background PGO) moved poses."""
         moved = self.slam.run_deferred()
-        return self._snapshot(None, None) if moved else None
+        return self._snapshot(None, None, moved=True) if moved else None
 
-    def _snapshot(self, anchor: KeyframeAnchor | None, ratio: float | None) -> MapSnapshot:
+    def _snapshot(self, anchor: KeyframeAnchor | None, ratio: float | None, *, moved: bool) -> MapSnapshot:
         self._generation += 1
         count = self.slam.graph.view_count
         poses = {v: self.slam.first_node_pose(v).copy() for v in range(max(0, count - POSE_WINDOW), count)}
         stats = self.slam.stats()
-        return MapSnapshot(self._generation, anchor, poses, stats.loops_merged, count, ratio)
+        detail = self._detail(anchor, stats, moved) if self.detail else None
+        return MapSnapshot(self._generation, anchor, poses, stats.loops_merged, count, ratio, detail)
+
+    def _detail(self, anchor: KeyframeAnchor | None, stats, moved: bool) -> MapDetail:
+        """All poses only when the pose graph moved them, loop edges only when new ones came."""
+        slam = self.slam
+        image = slam.keyframe(anchor.keyframe_id).image_rgb if anchor is not None else None
+        poses = None
+        if moved:
+            poses = {v: slam.first_node_pose(v).copy() for v in range(slam.graph.view_count)}
+        edges = None
+        if stats.loops_accepted != self._loops_sent:
+            self._loops_sent = stats.loops_accepted
+            edges = tuple(slam.loop_edges())
+        return MapDetail(image, poses, edges, dict(stats.stage_seconds))
 
     def finish(self) -> None:
         self.slam.finish()

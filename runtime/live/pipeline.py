@@ -70,6 +70,7 @@ class SlamJob:
     frontend_factory: str | Callable[[], Any] | None = None
     # a runtime.providers.ProviderChoice; by default the one this command line chose (--providers)
     providers: Any = field(default_factory=chosen_providers)
+    viz: bool = False  # the live view (--viz) is on: snapshots carry a MapDetail
 
     def build(self) -> SlamBackend:
         from vista_edge.slam import Slam
@@ -95,7 +96,7 @@ class SlamJob:
             stream_pgo_every=STREAM_PGO_EVERY,
             spill=spill,
         )
-        return SlamBackend(slam)
+        return SlamBackend(slam, detail=self.viz)
 
     def finish(self, backend: SlamBackend, info: dict, control: Any) -> dict:
         """Full PGO (skipped or abandoned after a second stop request), then the pipeline's output folder.

@@ -73,6 +73,11 @@ class VizLogger:
         self._stream: Any = None
 
     @property
+    def dropped(self) -> int:
+        """Events dropped so far (the view was behind, or stopped)."""
+        return sum(self._dropped.values())
+
+    @property
     def serves_web(self) -> bool:
         return any(target.kind == "web" for target in self.options.targets)
 

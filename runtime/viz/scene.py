@@ -8,7 +8,7 @@ Entities (world = the first keyframe's camera, x right, y down, z forward):
 - `world/trajectory` (keyframe centres), `world/loops` (one segment per accepted loop edge),
   `world/live_path` (the newest frames' centres, coloured by tracking quality).
 - `world/camera`: the current camera; `world/camera/image` its frustum (coloured by quality)
-  and, now and then, its image (JPEG).
+  and, now and then, its image (the 224 network view, JPEG).
 - `timings/<stage>_ms` and `state/<name>` time series; `events` a text log of loops and corrections.
 Timelines: `frame` (frame index) and `time` (seconds since the first timestamp).
 """
@@ -22,6 +22,7 @@ import numpy as np
 import rerun as rr
 
 from runtime.viz.events import Event, FrameView, KeyframeView, LoopEdges, MapPoses, Restart
+from vista_edge.preprocess import crop_resize
 
 FULL_STEP = 2  # pixel grid of a full keyframe cloud (every 2nd pixel each way: <= 12 544 points)
 THIN_STEP = 8  # pixel grid of an older, thinned cloud (<= 784 points)
@@ -115,7 +116,8 @@ class RerunScene:
             rgb = tuple(int(c) for c in quality_rgb(np.array([quality]))[0])
             log("world/camera/image", rr.Pinhole(image_from_camera=self._K, resolution=[224, 224], color=rgb))
         if view.image_rgb is not None:
-            bgr = np.ascontiguousarray(view.image_rgb[..., ::-1])
+            image = view.image_rgb if view.image_rgb.shape[:2] == (224, 224) else crop_resize(view.image_rgb)
+            bgr = np.ascontiguousarray(image[..., ::-1])
             ok, jpeg = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
             if ok:
                 log("world/camera/image", rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
