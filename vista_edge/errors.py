@@ -44,3 +44,7 @@ class KeyframeProcessError(VistaEdgeError):
 
 class LinkError(VistaEdgeError):
     """A pose output link (serial port, UDP endpoint) is unusable."""
+
+
+class RemoteError(VistaEdgeError):
+    """A remote inference server (Triton) is unreachable, misconfigured or refused a request."""
