@@ -131,11 +131,12 @@ def segment_errors(records: list[dict], truth: tuple[np.ndarray, np.ndarray]) ->
     }
 
 
-def errors(records: list[dict], sequence: Path) -> dict[str, np.ndarray]:
+def errors(records: list[dict], sequence: Path) -> dict[str, np.ndarray] | None:
     """Errors of every tracked pose, each stretch between `reset_counter` changes fitted on its own.
 
     A reset tells the EKF that the frame moved (it re-anchors there), so one fit across resets
-    would count the re-anchoring as error; stretches shorter than `MIN_STRETCH` are left out.
+    would count the re-anchoring as error; stretches shorter than `MIN_STRETCH` are left out
+    (None when none is that long: a starved run).
     """
     poses, velocity, _ = truth_of(sequence)
     keep = [r for r in records if 0 <= r["seq"] < len(poses)]
@@ -143,6 +144,8 @@ def errors(records: list[dict], sequence: Path) -> dict[str, np.ndarray]:
         [r for r in keep if r["reset_counter"] == counter] for counter in sorted({r["reset_counter"] for r in keep})
     ]
     parts = [segment_errors(s, (poses, velocity)) for s in stretches if len(s) >= MIN_STRETCH]
+    if not parts:
+        return None
     merged = {key: np.concatenate([part[key] for part in parts]) for key in parts[0]}
     merged["stretches"] = np.array(len(parts))
     return merged
@@ -159,10 +162,12 @@ def round_up(value: float, step: float) -> float:
     return math.ceil(value / step - 1e-9) * step
 
 
-def measure(flight: str, cost_name: str, out: Path) -> dict:
+def measure(flight: str, cost_name: str, out: Path) -> dict | None:
     """Per-axis error stds of one flight's stream: position (total, short-term), velocity; yaw RMS."""
     sequence = flight_sequence(flight)
     e = errors(stream_of(sequence, cost_name, out), sequence)
+    if e is None:
+        return None
     return {
         "poses": len(e["index"]),
         "stretches": int(e["stretches"]),
@@ -173,7 +178,9 @@ def measure(flight: str, cost_name: str, out: Path) -> dict:
     }
 
 
-def row(flight: str, m: dict) -> str:
+def row(flight: str, m: dict | None) -> str:
+    if m is None:
+        return f"| {flight} | no reset-free stretch of {MIN_STRETCH} tracked poses (a starved run) | - | - | - |"
     position = " / ".join(f"{a:.3f} ({b:.3f})" for a, b in zip(m["position"], m["position_short"], strict=True))
     velocity = " / ".join(f"{a:.3f}" for a in m["velocity"])
     return f"| {flight} | {m['poses']} in {m['stretches']} | {position} | {velocity} | {m['yaw']:.3f} |"
@@ -196,9 +203,12 @@ def main() -> None:
             for run in range(args.repeats):
                 results.append(measure(flight, args.cost, Path(tmp) / f"{flight}-{run}"))
                 print(row(flight, results[-1]), flush=True)
-    position = round_up(max(float(m["position"].max()) for m in results), 0.05)
-    velocity = round_up(max(float(m["velocity"].max()) for m in results), 0.05)
-    yaw = round_up(max(m["yaw"] for m in results), 0.01)
+    measured = [m for m in results if m is not None]
+    if not measured:
+        raise SystemExit("stream_noise: no run tracked long enough to measure; rerun on a less loaded machine")
+    position = round_up(max(float(m["position"].max()) for m in measured), 0.05)
+    velocity = round_up(max(float(m["velocity"].max()) for m in measured), 0.05)
+    yaw = round_up(max(m["yaw"] for m in measured), 0.01)
     print(f"ArduPilot: VISO_POS_M_NSE {position:.2f}  VISO_VEL_M_NSE {velocity:.2f}  VISO_YAW_M_NSE {yaw:.2f}")
     print(f"PX4:       EKF2_EVP_NOISE {position:.2f}  EKF2_EVV_NOISE {velocity:.2f}  EKF2_EVA_NOISE {yaw:.2f}")
 
