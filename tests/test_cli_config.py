@@ -154,3 +154,12 @@ def test_live_summary_records_the_retrieval(short_tum: Path, tmp_path: Path) -> 
     live = json.loads((tmp_path / "run" / "live_summary.json").read_text())["loop_retrieval"]
     assert live["retrieval"] == "tokens" and live["fallback"].endswith("not found")
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["loop_retrieval"] == live
+
+
+def test_without_loop_closure_no_retrieval_runs(short_tum: Path, tmp_path: Path, caplog) -> None:
+    config = tmp_path / "run.yaml"
+    config.write_text("keyframe_detection: stride\nstride: 3\nloop_closure: false\n")
+    assert main(["--tum", str(short_tum), "-o", str(tmp_path / "run"), "--config", str(config), "-q"]) == 0
+    record = json.loads((tmp_path / "run" / "summary.json").read_text())["loop_retrieval"]
+    assert record["retrieval"] == "none" and record["vocab_path"] == "pretrains/ORBvoc.txt"
+    assert "vocab_path" not in caplog.text  # nothing to fall back from

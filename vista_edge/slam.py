@@ -38,6 +38,7 @@ from vista_edge.errors import ModelError
 from vista_edge.frontend import EncodedView, Frontend, PairResult
 from vista_edge.intrinsics import estimate_shared_intrinsics
 from vista_edge.keyframes import FlowKeyframer, Keyframer, StrideKeyframer
+from vista_edge.loops.selection import RetrievalRecord
 from vista_edge.mapping import ViewGraph, split_sim3
 from vista_edge.pgo_worker import PgoScheduler
 from vista_edge.preprocess import crop_resize, grey
@@ -157,8 +158,8 @@ class Slam:
         self.frontend = frontend
         self.timer = StageTimer()
         self.keyframer = self._make_keyframer(total_frames)
-        # what loop retrieval ran, for the summaries (`vista_edge.loops.selection.RetrievalRecord`)
-        self.loop_retrieval: dict = {"retrieval": "none", "vocab_path": self.config.vocab_path}
+        # what loop retrieval ran, for the summaries; `_make_loop_detector` replaces it
+        self.loop_retrieval = RetrievalRecord("none", self.config.vocab_path).to_json()
         self.loop_detector = self._make_loop_detector(retrieval) if self.config.loop_closure else None
         # a view gains neighbour nodes until neighbor_edge_num later views exist: estimate its K after that
         self.graph = ViewGraph(
@@ -195,7 +196,7 @@ class Slam:
 
     def _make_loop_detector(self, retrieval: object | None) -> object:
         from vista_edge.loops import LoopDetector
-        from vista_edge.loops.selection import RetrievalRecord, choose_retrieval
+        from vista_edge.loops.selection import choose_retrieval
 
         if retrieval is None:
             retrieval, record = choose_retrieval(self.config.vocab_path)
