@@ -56,7 +56,10 @@ class RunLog:
         self.write_line(f"{PROGRAM} {__version__} started (pid {os.getpid()}): {' '.join([PROGRAM, *argv])}")
         _flush_python_streams()
         for fd in (1, 2):
-            saved = os.dup(fd)
+            try:
+                saved = os.dup(fd)
+            except OSError:  # not open (a daemon started with it closed): nothing to copy
+                continue
             read_end, write_end = os.pipe()
             os.dup2(write_end, fd)
             os.close(write_end)
@@ -97,6 +100,8 @@ class RunLog:
             *lines, pending = (pending + chunk).split(b"\n")
             for line in lines:
                 self._log_bytes(line)
+            if b"\r" in pending:  # a line redrawn for hours keeps only its last drawing
+                pending = pending[pending.rindex(b"\r") :]
         if pending:
             self._log_bytes(pending)
         os.close(read_end)

@@ -87,3 +87,12 @@ def test_a_line_redrawn_in_place_is_logged_once_as_last_drawn(tmp_path: Path) ->
     assert run.returncode == 0, run.stderr
     assert run.stderr == b"\r[1/3]\r[2/3]\r[3/3]\x1b[K\n" and run.stdout == b"done\npartial"  # the terminal's copy
     assert sorted(logged(log)[1:]) == ["[3/3]", "done", "partial"]
+
+
+def test_a_closed_stdout_is_no_problem(tmp_path: Path) -> None:
+    """A daemon may start with descriptor 1 closed: stderr is still copied, nothing crashes."""
+    log = tmp_path / "run.log"
+    command = f"exec {SCRIPT} --tum {tmp_path / 'missing'} -o out --log-file {log} >&-"
+    run = subprocess.run(["sh", "-c", command], cwd=tmp_path, capture_output=True, text=True, timeout=120, check=False)
+    assert run.returncode == 2 and "Traceback" not in run.stderr
+    assert logged(log)[-1] == run.stderr.strip() and "error:" in run.stderr
