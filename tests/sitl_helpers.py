@@ -44,6 +44,14 @@ def readme_ardupilot_parameters() -> dict[str, float]:
     return parameters
 
 
+def companion_parameters() -> dict[str, float]:
+    """The README's block with its SERIAL2 (the port a user wires) as SITL's SERIAL1, where tests connect."""
+    return {
+        ("SERIAL1_PROTOCOL" if name.startswith("SERIAL") else name): value
+        for name, value in readme_ardupilot_parameters().items()
+    }
+
+
 def _port_free(port: int, kind: int) -> bool:
     with socket.socket(socket.AF_INET, kind) as probe:
         try:

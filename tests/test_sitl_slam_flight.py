@@ -30,7 +30,7 @@ from live_helpers import free_udp_port
 from oracle_frontend import OracleAdapter, OracleNoise
 from pymavlink import mavutil
 from scene_flights import flight_trajectory
-from sitl_helpers import JSON_PORT_BASE, free_instance, readme_ardupilot_parameters, running_sitl
+from sitl_helpers import JSON_PORT_BASE, companion_parameters, free_instance, running_sitl
 
 from runtime.cli_run import build_parser
 from runtime.live import app
@@ -69,13 +69,9 @@ def streamed_at(out, flight_s: np.ndarray) -> np.ndarray:
     return np.stack([np.interp(flight_s, stamp_s, rows[:, 3 + axis]) for axis in range(3)], axis=-1)
 
 
-def companion_parameters() -> dict[str, float]:
-    """The README's block (its SERIAL2 as SITL's SERIAL1), VISO_DELAY_MS from the latency this loop shows here."""
-    parameters = {
-        ("SERIAL1_PROTOCOL" if name.startswith("SERIAL") else name): value
-        for name, value in readme_ardupilot_parameters().items()
-    }
-    return {**parameters, "VISO_DELAY_MS": VISO_DELAY_MS}
+def flight_parameters() -> dict[str, float]:
+    """The README's block on SITL's companion port, VISO_DELAY_MS from the latency this loop shows here."""
+    return {**companion_parameters(), "VISO_DELAY_MS": VISO_DELAY_MS}
 
 
 def test_a_slam_flight_in_lock_step_stays_fused_and_follows_the_truth(tmp_path, monkeypatch):
@@ -94,7 +90,7 @@ def test_a_slam_flight_in_lock_step_stays_fused_and_follows_the_truth(tmp_path, 
         with running_sitl(
             tmp_path / "sitl", f"udpclient:127.0.0.1:{port}", model="JSON:127.0.0.1", instance=instance
         ) as sitl:
-            sitl.configure(companion_parameters())
+            sitl.configure(flight_parameters())
             sitl.stream(mavutil.mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 10)
             sitl.stream(mavutil.mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT, 5)
             code = app.run_live(

@@ -24,7 +24,7 @@ from conftest import REPO
 from live_helpers import free_udp_port
 from pymavlink import mavutil
 from scene_flights import cycled_tum, still_sequence
-from sitl_helpers import readme_ardupilot_parameters, running_sitl
+from sitl_helpers import companion_parameters, running_sitl
 
 pytestmark = pytest.mark.slow
 
@@ -34,14 +34,6 @@ RECORDING_S = 120.0  # longer than the test needs: SIGTERM ends the run
 START_TIMEOUT_S = 60.0  # keyframe process spawned, oracle loaded, ATTITUDE waited for: generous on a loaded machine
 FUSED_AFTER_FIRST_POSE_S = 5.0  # "within a few seconds" of the first tracked pose
 EXIT_TIMEOUT_S = 90.0  # SIGTERM -> final PGO and output folder written
-
-
-def companion_parameters() -> dict[str, float]:
-    """The README's block with its SERIAL2 (the wired port) as SITL's SERIAL1, where we connect."""
-    return {
-        ("SERIAL1_PROTOCOL" if name.startswith("SERIAL") else name): value
-        for name, value in readme_ardupilot_parameters().items()
-    }
 
 
 def start_vista_edge(tum, out, port: int) -> subprocess.Popen:
