@@ -133,6 +133,8 @@ def export_model(
                     if role == POINT_HEAD and request.precision == "int8"
                     else ()
                 )
+                if isinstance(progress, ProgressBar):
+                    progress.note(f"export {role}: trace")
                 traced = trace_to_onnx(role, model)
                 if isinstance(progress, ProgressBar) and request.precision != "fp32":
                     progress.note(f"export {role}: {'quantise' if request.precision == 'int8' else 'convert'}")

@@ -44,7 +44,7 @@ def on_pipe(argv: list[str], cwd: Path) -> subprocess.CompletedProcess:
 def test_export_draws_a_bar_of_its_stages_on_a_terminal(tmp_path: Path) -> None:
     code, written = on_terminal([str(BIN / "vista-export"), "--tiny", "-o", str(tmp_path / "tiny")], tmp_path)
     assert code == 0, written.decode(errors="replace")
-    assert b"\rvista-export [" in written and b"] 6/6 " in written
+    assert b"\rvista-export [" in written and b"] 6/6 " in written and b"export decoder: trace" in written
     for stage in (b"export encoder", b"export decoder", b"export point_head", b"verify against PyTorch"):
         assert stage in written
     lines = written.replace(b"\r\n", b"\n").split(b"\n")
