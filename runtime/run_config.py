@@ -26,7 +26,8 @@ REFUSED = {
     "device": "choose the execution providers with --providers (default: tensorrt,cuda,cpu, whichever this "
     "onnxruntime build has)",
     "STA_pretrain_path": "the runtime runs ONNX exports: export the checkpoint with vista-export and pass --model DIR",
-    "random_seed": "nothing in vista-edge's pipeline draws random numbers, so there is nothing to seed",
+    "random_seed": "a recorded run draws no random numbers; a live run's RANSAC uses OpenCV's own fixed "
+    "generator, and its keyframes depend on timing, which no seed controls",
 }
 
 

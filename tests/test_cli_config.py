@@ -75,7 +75,8 @@ def test_official_desktop_keys_are_refused_one_line_each(tmp_path: Path, capsys)
     dumped, err = print_config(["--config", str(official)], capsys)
     lines = err.splitlines()
     assert len(lines) == 3, err
-    for key, fix in (("device", "--providers"), ("STA_pretrain_path", "vista-export"), ("random_seed", "nothing")):
+    fixes = {"device": "--providers", "STA_pretrain_path": "vista-export", "random_seed": "no random numbers"}
+    for key, fix in fixes.items():
         assert any(line.startswith(f"vista-edge: config key {key!r}") and fix in line for line in lines), key
     assert dumped["device"] == "cuda" and dumped["random_seed"] == 43 and dumped["stride"] == 7
 
