@@ -85,12 +85,12 @@ class VizLogger:
         """Open every target (imports rerun); ConfigError with the fix when one cannot be opened."""
         import rerun as rr
 
-        from runtime.viz.scene import RerunScene
+        from runtime.viz.scene import RerunScene, blueprint
 
         stream = rr.RecordingStream("vista-edge", recording_id=str(uuid.uuid4()))
         sinks = [self._sink(rr, target) for target in self.options.targets]
         try:
-            stream.set_sinks(*sinks)
+            stream.set_sinks(*sinks, default_blueprint=blueprint())
         except (RuntimeError, ValueError, OSError) as err:
             raise ConfigError(f"--viz: cannot open {self._names()} ({err}): choose other ports or paths") from None
         for target in self.options.targets:

@@ -20,6 +20,7 @@ from collections import deque
 import cv2
 import numpy as np
 import rerun as rr
+import rerun.blueprint as rrb
 
 from runtime.viz.events import Event, FrameView, KeyframeView, LoopEdges, MapPoses, Restart
 from vista_edge.preprocess import crop_resize
@@ -31,6 +32,24 @@ JPEG_QUALITY = 80
 TRAJECTORY_RGB = (255, 150, 0)
 LOOP_RGB = (230, 0, 230)
 LOST_RGB = (128, 128, 128)
+LINE_RADIUS = rr.Radius.ui_points(2.0)  # trajectory and loop edges stay visible at any zoom
+
+
+def blueprint() -> rrb.Blueprint:
+    """The operator's layout: the map large, beside it the camera, the stage times, the state and the events."""
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="world", name="map"),
+            rrb.Vertical(
+                rrb.Spatial2DView(origin="world/camera/image", name="camera"),
+                rrb.TimeSeriesView(origin="timings", name="stage ms"),
+                rrb.TimeSeriesView(origin="state", name="state"),
+                rrb.TextLogView(origin="events", name="events"),
+            ),
+            column_shares=[3, 1],
+        ),
+        collapse_panels=True,
+    )
 
 
 def quality_rgb(quality: np.ndarray) -> np.ndarray:
@@ -179,6 +198,6 @@ class RerunScene:
         """The trajectory and loop edges between the keyframes' current centres."""
         centres = {k: pose[:3, 3] for k, pose in sorted(self._poses.items())}
         strips = [list(centres.values())] if centres else []
-        self.stream.log("world/trajectory", rr.LineStrips3D(strips, colors=[TRAJECTORY_RGB]))
+        self.stream.log("world/trajectory", rr.LineStrips3D(strips, colors=[TRAJECTORY_RGB], radii=LINE_RADIUS))
         segments = [[centres[i], centres[j]] for i, j in self._edges if i in centres and j in centres]
-        self.stream.log("world/loops", rr.LineStrips3D(segments, colors=[LOOP_RGB]))
+        self.stream.log("world/loops", rr.LineStrips3D(segments, colors=[LOOP_RGB], radii=LINE_RADIUS))
