@@ -29,6 +29,14 @@ def _dispatch(argv: Sequence[str] | None) -> int:
         from runtime.cli_doctor import main as doctor_main
 
         return doctor_main(args[1:])
+    if args and args[0] == "serve":
+        from runtime.cli_serve import main as serve_main
+
+        return serve_main(args[1:])
+    if args and args[0] == "triton-repo":
+        from runtime.cli_triton_repo import main as triton_repo_main
+
+        return triton_repo_main(args[1:])
     from runtime.cli_run import main as run_main
     from runtime.cli_values import attach_negative_values
 

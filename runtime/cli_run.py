@@ -69,6 +69,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="print the effective config (preset, YAML, live preset for live options) as YAML and exit",
     )
     parser.add_argument("--model", metavar="DIR", default=None, help="export folder from vista-export (default: tiny)")
+    parser.add_argument(
+        "--frontend",
+        metavar="triton://HOST:PORT",
+        default=None,
+        help="run the network on a Triton server (vista-edge serve, or a repository from vista-edge triton-repo); "
+        "?wire=fp16 halves the bytes; with --model, the local model runs while the server is unreachable",
+    )
     add_provider_arguments(parser)
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress line")
     parser.add_argument(
@@ -127,6 +134,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     check_single_build()  # two onnxruntime builds in one environment: one line, before anything starts
     choose_providers(provider_choice(args))  # a typo fails before anything opens; live jobs carry it
+    if args.frontend is not None:
+        from runtime.triton.address import parse_address
+
+        parse_address(args.frontend)  # a bad address is one line before anything opens
     viz = viz_options(args, config)  # a bad --viz or rerun_* key: one line before anything opens
     announce(PROGRAM, "start")
     remove_earlier_recording(viz, args.overwrite)
@@ -153,7 +164,7 @@ def run(args: argparse.Namespace, viz: Any = None) -> int:
     config = run_config(args)
     source = open_source(args)
     announce(PROGRAM, "model")
-    frontend = open_frontend(args.model, providers=provider_choice(args))
+    frontend = open_frontend(args.model, providers=provider_choice(args), remote=args.frontend)
     total = source.expected_frames()
     progress = ProgressLine(total, enabled=not args.quiet)
     shown = RecordedViz(viz) if viz is not None else None
@@ -200,6 +211,10 @@ def run(args: argparse.Namespace, viz: Any = None) -> int:
             f"{wall:.1f} s -> {args.output}/",
             file=sys.stderr,
         )
+        if "remote" in summary:
+            from runtime.triton.report import remote_line
+
+            print(f"{PROGRAM}: {remote_line(summary['remote'])}", file=sys.stderr)
     code = signals.exit_code
     end_viz(viz, lambda: signals.requested)  # everything is written: a web viewer may stay up until Ctrl-C
     return code

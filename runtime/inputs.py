@@ -52,12 +52,19 @@ def chosen_providers() -> Any:
     return _CHOSEN[0] if _CHOSEN else None
 
 
-def open_frontend(model: str | None, threads: int | None = None, providers: Any = None) -> Any:
+def open_frontend(
+    model: str | None, threads: int | None = None, providers: Any = None, remote: str | None = None
+) -> Any:
     """The ONNX frontend of `model`, or the bundled tiny model with a warning.
 
     `providers`: a `runtime.providers.ProviderChoice`, `"tensorrt,cuda,cpu"`-style text or None
-    (the default order); `threads` is `cpu.threads` unless the choice sets it.
+    (the default order); `threads` is `cpu.threads` unless the choice sets it. `remote`
+    (`triton://HOST:PORT`): the network on a Triton server, `model` (if given) its fallback.
     """
+    if remote is not None:
+        from runtime.triton.resilient import open_remote
+
+        return open_remote(remote, model, threads=threads, providers=providers)
     from runtime.frontend import OnnxFrontend
 
     if model is None:

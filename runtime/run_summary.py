@@ -11,6 +11,7 @@ from runtime.inputs import DEFAULT_MODEL
 def run_summary(slam: Any, wall: float, interrupted: bool, restarted: bool, model: str | None) -> dict:
     """summary.json: counts, per-stage seconds (the paper's timing table), FPS and the config."""
     stats = slam.stats()
+    remote = getattr(slam.frontend, "remote_summary", None)  # --frontend triton://: latency, bytes, outages
     return {
         "frames": stats.frames,
         "keyframes": stats.keyframes,
@@ -26,4 +27,5 @@ def run_summary(slam: Any, wall: float, interrupted: bool, restarted: bool, mode
         "model": model or str(DEFAULT_MODEL),
         "config": dataclasses.asdict(slam.config),
         "loop_retrieval": slam.loop_retrieval,
+        **({"remote": remote()} if remote is not None else {}),
     }

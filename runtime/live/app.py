@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import sys
 import threading
 import time
@@ -43,7 +44,7 @@ from runtime.live.scale import MetricScale
 from runtime.live.summary import evaluate_stream, live_summary, write_live_summary
 from runtime.live.worker import KeyframeProcess
 from runtime.outputs.sample import close_all
-from vista_edge.errors import KeyframeProcessError, OutputError
+from vista_edge.errors import ConfigError, KeyframeProcessError, OutputError
 from vista_edge.phases import announce
 from vista_edge.staging import remove_stale_staging
 from vista_edge.stop import StopSignals, stop_signals
@@ -161,6 +162,13 @@ def print_latency(sinks: list[Any]) -> None:
 
 def make_job(args: argparse.Namespace, frontend_factory: Any, viz: bool = False) -> SlamJob:
     factory = frontend_factory if frontend_factory is not None else getattr(args, "frontend_factory", None)
+    if getattr(args, "frontend", None) is not None:
+        if factory is not None:
+            raise ConfigError("--frontend and --frontend-factory both name the network: keep one")
+        from runtime.inputs import chosen_providers
+        from runtime.triton.resilient import open_remote
+
+        factory = functools.partial(open_remote, args.frontend, args.model, None, chosen_providers())
     return SlamJob(
         output=Path(args.output),
         model=args.model,

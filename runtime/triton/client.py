@@ -194,8 +194,10 @@ class TritonFrontend:
             return result
         raise RemoteError(f"{self.address} does not accept this robot's sequence; restart the server")
 
-    def close(self) -> None:
+    def reconnect(self) -> None:
+        """A fresh channel (gRPC's own reconnect backs off for up to two minutes)."""
         self._client.close()
+        self._client = self._grpc.InferenceServerClient(self.address.target)
 
 
 def _short(err: Exception) -> str:
