@@ -84,13 +84,13 @@ class TritonPythonModel:
 
     def initialize(self, args: dict[str, str]) -> None:
         config = json.loads(args["model_config"])
-        parameters = {key: value["string_value"] for key, value in config.get("parameters", {}).items()}
+        parameters = {key: value.get("string_value", "") for key, value in config.get("parameters", {}).items()}
         if parameters.get("graphs", "bls") == "vista-edge":
             graphs = vista_edge_graphs(parameters["model_dir"], parameters.get("providers", ""))
         else:
             graphs = BlsGraphs()
         views = int(parameters.get("views_per_robot", "64"))
-        idle_s = config["sequence_batching"]["max_sequence_idle_microseconds"] / 1e6
+        idle_s = float(config["sequence_batching"]["max_sequence_idle_microseconds"]) / 1e6
         self.frontend = StatefulFrontend(graphs, views_per_robot=views, idle_s=idle_s)
 
     def execute(self, requests: list[Any]) -> list[Any]:
