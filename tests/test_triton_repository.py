@@ -13,6 +13,7 @@ from types import ModuleType, SimpleNamespace
 import numpy as np
 import onnxruntime as ort
 import pytest
+from conftest import TINY_MODEL
 from google.protobuf import json_format
 
 from runtime.cli import main
@@ -21,8 +22,6 @@ from runtime.triton import protocol as p
 from runtime.triton.repository import RepositoryOptions, read_pbtxt, write_repository
 from vista_edge.contract import read_manifest
 from vista_edge.preprocess import normalize
-
-from conftest import TINY_MODEL
 
 
 def test_every_config_parses_and_matches_the_manifest(tmp_path):
