@@ -12,6 +12,7 @@ NumPy 2 arrays wrongly (they were built against NumPy 1), DLPack works with both
 
 from __future__ import annotations
 
+import ctypes
 import json
 import os
 import sys
@@ -35,8 +36,20 @@ def as_numpy(tensor: Any) -> np.ndarray:
     return np.from_dlpack(tensor)
 
 
+_set_capsule_name = ctypes.pythonapi.PyCapsule_SetName
+_set_capsule_name.argtypes = [ctypes.py_object, ctypes.c_char_p]
+_USED = ctypes.c_char_p(b"used_dltensor")  # kept alive here: a capsule keeps the pointer, not a copy
+
+
 def as_tensor(name: str, array: np.ndarray) -> Any:
-    return pb_utils.Tensor.from_dlpack(name, np.ascontiguousarray(array).__dlpack__())
+    """A Triton tensor taking over the array's memory (DLPack).
+
+    The stub marks the capsule `used_dlpack`; NumPy's capsule deleter knows only `used_dltensor` and
+    would print a ValueError for every tensor, so the capsule gets the name NumPy expects."""
+    capsule = np.ascontiguousarray(array).__dlpack__()
+    tensor = pb_utils.Tensor.from_dlpack(name, capsule)
+    _set_capsule_name(capsule, _USED)
+    return tensor
 
 
 def normalize(image_u8: np.ndarray) -> np.ndarray:

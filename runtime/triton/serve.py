@@ -71,6 +71,7 @@ def backend_folder(server: Path, workspace: Path) -> Path:
 
 def check_port_free(address: str, port: int) -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as gRPC binds: a closing socket is no owner
         try:
             probe.bind((address, port))
         except OSError as err:

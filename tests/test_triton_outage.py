@@ -1,0 +1,102 @@
+"""A server that dies mid-flight and comes back: nothing is lost, the robot reconnects.
+
+The Triton server (`vista-edge serve`, small per-robot cache so evictions happen too) is killed with
+SIGKILL while a robot is running its keyframe work, then started again on the same port with an
+empty cache. Without a local model the robot's calls wait and complete once the server is back;
+with one, the local model answers meanwhile. Either way every result equals the local frontend's.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from conftest import TINY_MODEL
+from test_triton_server import assert_same, images
+from triton_helpers import ServeProcess, free_tcp_port
+
+from runtime.frontend import OnnxFrontend
+from runtime.triton.address import parse_address
+from runtime.triton.client import TritonFrontend
+from runtime.triton.resilient import ResilientFrontend
+
+pytest.importorskip("tritonclient.grpc")
+KEYFRAMES = 8
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    serve = ServeProcess(free_tcp_port(), tmp_path_factory.mktemp("serve") / "serve.log", "--views-per-robot", "3")
+    yield serve.start()
+    serve.kill()
+
+
+@pytest.fixture(scope="module")
+def local():
+    return OnnxFrontend(TINY_MODEL, providers="cpu")
+
+
+def keyframe_work(frontend, shots: list[np.ndarray], done: list, killed: threading.Event | None = None) -> list:
+    """Each keyframe: encode, pair with the previous one and with the first (an old view: evicted by then).
+
+    After the third keyframe it waits for `killed`, so the fourth meets a dead server."""
+    views, results = [], []
+    for k, shot in enumerate(shots):
+        if k == 3 and killed is not None:
+            killed.wait(timeout=60)
+        views.append(frontend.encode(shot))
+        if k:
+            results.append(frontend.associate(views[k], views[k - 1]))
+            results.append(frontend.associate(views[k], views[0]))
+        done.append(k)
+    return results
+
+
+def fly_through_an_outage(server, frontend, down_s: float) -> list:
+    shots = images(5, KEYFRAMES)
+    done: list[int] = []
+    out: dict[str, list] = {}
+    killed = threading.Event()
+    robot = threading.Thread(target=lambda: out.update(results=keyframe_work(frontend, shots, done, killed)))
+    robot.start()
+    deadline = time.monotonic() + 60
+    while len(done) < 3 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    server.kill()
+    killed.set()
+    time.sleep(down_s)
+    server.start()
+    robot.join(timeout=120)
+    assert not robot.is_alive() and len(done) == KEYFRAMES
+    return out["results"]
+
+
+def expected(local) -> list:
+    return keyframe_work(local, images(5, KEYFRAMES), [])
+
+
+def test_killed_server_the_keyframe_work_waits_and_goes_on_when_it_is_back(server, local):
+    address = parse_address(f"{server.address}?timeout=2&retry=0.2")
+    frontend = ResilientFrontend(TritonFrontend(address), local=None)
+    results = fly_through_an_outage(server, frontend, down_s=1.0)
+    for got, want in zip(results, expected(local), strict=True):
+        assert_same(got, want, 1e-6)
+    summary = frontend.remote_summary()
+    assert summary["outages"] == 1 and summary["outage_seconds"] >= 1.0 and summary["local_calls"] == 0
+    assert summary["calls_by_operation"]["put"]["calls"] > 0  # the restarted server got the views back
+    assert not summary["still_down_at_end"]
+
+
+def test_killed_server_the_local_model_answers_until_it_is_back(server, local):
+    address = parse_address(f"{server.address}?timeout=2&retry=0.2")
+    frontend = ResilientFrontend(TritonFrontend(address), local=OnnxFrontend(TINY_MODEL, providers="cpu"))
+    results = fly_through_an_outage(server, frontend, down_s=1.0)
+    for got, want in zip(results, expected(local), strict=True):
+        assert_same(got, want, 1e-6)
+    calls_after = frontend.remote.stats.calls
+    view = frontend.encode(images(6, 1)[0])  # the server is back: this one goes remote
+    assert frontend.remote.stats.calls == calls_after + 1 and view.view_id == KEYFRAMES
+    summary = frontend.remote_summary()
+    assert summary["outages"] == 1 and summary["local_calls"] > 0 and not summary["still_down_at_end"]
