@@ -33,13 +33,14 @@ import threading
 from pathlib import Path
 
 import numpy as np
-from live import flight_sequence
+from live import FLIGHTS, flight_sequence
 from live_frontends import FREE, FULL_INT8, costed_oracle
 from scipy.spatial.transform import Rotation
 
 REPO = Path(__file__).resolve().parents[1]
 CAMERA_HZ = 30.0
 SHORT_TERM_S = 1.0
+PX4_EVA_NOISE_MIN = 0.05  # rad: the smallest EKF2_EVA_NOISE PX4 takes
 MIN_STRETCH = 60  # tracked poses (2 s) for a stretch between resets to be fitted
 COSTS = {"free": FREE, "int8": FULL_INT8}
 
@@ -88,9 +89,10 @@ def stream_of(sequence: Path, cost_name: str, out: Path) -> list[dict]:
     return [r for r in records if r["quality"] >= 0]
 
 
-def truth_of(sequence: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(world_T_body (N, 4, 4), world velocity (N, 3), frame times (N,)) of the flight; body FRD, forward mount."""
-    sys.path.insert(0, str(REPO / "tests"))
+def truth_of(sequence: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(world_T_body (N, 4, 4), world velocity (N, 3)) at the flight's frames; body FRD, forward mount."""
+    if str(REPO / "tests") not in sys.path:
+        sys.path.insert(0, str(REPO / "tests"))
     from scene_flights import flight_trajectory
 
     from runtime.live.frames import BODY_R_CAM_FORWARD
@@ -101,7 +103,7 @@ def truth_of(sequence: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     poses[:, :3, :3] = poses[:, :3, :3] @ BODY_R_CAM_FORWARD.T
     h = 1e-3
     velocity = np.stack([(world_T_cam(t + h)[:3, 3] - world_T_cam(t - h)[:3, 3]) / (2 * h) for t in times])
-    return poses, velocity, times
+    return poses, velocity
 
 
 def heading(world_R_body: np.ndarray) -> np.ndarray:
@@ -138,7 +140,7 @@ def errors(records: list[dict], sequence: Path) -> dict[str, np.ndarray] | None:
     would count the re-anchoring as error; stretches shorter than `MIN_STRETCH` are left out
     (None when none is that long: a starved run).
     """
-    poses, velocity, _ = truth_of(sequence)
+    poses, velocity = truth_of(sequence)
     keep = [r for r in records if 0 <= r["seq"] < len(poses)]
     stretches = [
         [r for r in keep if r["reset_counter"] == counter] for counter in sorted({r["reset_counter"] for r in keep})
@@ -192,6 +194,11 @@ def main() -> None:
     parser.add_argument("--cost", choices=sorted(COSTS), default="free", help="network cost per call (default free)")
     parser.add_argument("--repeats", type=int, default=1, help="runs per flight (the recommendation takes the worst)")
     args = parser.parse_args()
+    unknown = [name for name in args.flights.split(",") if name not in FLIGHTS]
+    if unknown:
+        parser.error(f"unknown flight {unknown[0]!r}: choose from {', '.join(FLIGHTS)}")
+    if args.repeats < 1:
+        parser.error(f"--repeats must be 1 or more, got {args.repeats}")
     print(
         "| flight | tracked poses in reset-free stretches | position std x / y / z m (short-term) | "
         "velocity std x / y / z m/s | yaw RMS rad |"
@@ -210,7 +217,8 @@ def main() -> None:
     velocity = round_up(max(float(m["velocity"].max()) for m in measured), 0.05)
     yaw = round_up(max(m["yaw"] for m in measured), 0.01)
     print(f"ArduPilot: VISO_POS_M_NSE {position:.2f}  VISO_VEL_M_NSE {velocity:.2f}  VISO_YAW_M_NSE {yaw:.2f}")
-    print(f"PX4:       EKF2_EVP_NOISE {position:.2f}  EKF2_EVV_NOISE {velocity:.2f}  EKF2_EVA_NOISE {yaw:.2f}")
+    px4_yaw = max(yaw, PX4_EVA_NOISE_MIN)
+    print(f"PX4:       EKF2_EVP_NOISE {position:.2f}  EKF2_EVV_NOISE {velocity:.2f}  EKF2_EVA_NOISE {px4_yaw:.2f}")
 
 
 if __name__ == "__main__":
