@@ -41,7 +41,9 @@ STILL_CONFIG = {
 STILL_REALISM = {"gain_var": 0.0}  # no exposure drift: frames cycled round and round show no jump
 
 
-def _still(n_frames: int, seed: int, position, heading_deg: float, pitch_deg: float) -> trajectories.Trajectory:
+def _still(
+    n_frames: int, seed: int, position: tuple[float, float, float], heading_deg: float, pitch_deg: float
+) -> trajectories.Trajectory:
     """A trajectory kind for the scenes tool: one pose for ever (`seed` unused: nothing is random)."""
     world_T_cam = trajectories.pose_from_angles(np.asarray(position, float), heading_deg, pitch_deg, 0.0)
     params = {"seed": seed, "position": list(position), "heading_deg": heading_deg, "pitch_deg": pitch_deg}
