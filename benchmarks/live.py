@@ -12,7 +12,12 @@ baseline of the same run), the bundled tiny model's measured cost, full-size fp3
 Headline (issue "Live runtime v2"), int8, 30 Hz: loop2 >= 90 % tracked at 1x, >= 98 % at 0.5x,
 tracked-pose rate >= 20 Hz, stream ATE <= 0.10 m and <= 1.5x the keyframe ATE.
 
+`--viz-cost S` instead measures what `--viz save:FILE.rrd` costs the frame loop: the same flight
+(loop2, tiny model's cost) for S seconds with the view off and on, alternating, twice each; the
+frame-loop time is every `LiveLoop.step` plus the view's per-frame hook, summed, per frame.
+
 Usage: .venv/bin/python benchmarks/live.py [--full-model DIR] [--only int8] [--flights loop2,dolly]
+       .venv/bin/python benchmarks/live.py --viz-cost 20
 """
 
 from __future__ import annotations
@@ -60,7 +65,7 @@ def flight_sequence(name: str) -> Path:
     return scenes_cache() / name
 
 
-def run_live(sequence: Path, cost: NetworkCost, out: Path, duration: float | None) -> dict:
+def run_live(sequence: Path, cost: NetworkCost, out: Path, duration: float | None, viz: object = None) -> dict:
     from runtime.cli_run import build_parser
     from runtime.live import app
 
@@ -68,8 +73,63 @@ def run_live(sequence: Path, cost: NetworkCost, out: Path, duration: float | Non
     if duration is not None:
         argv += ["--duration", str(duration)]
     args = build_parser().parse_args(argv)
-    app.run_live(args, frontend_factory=functools.partial(costed_oracle, str(sequence), cost))
+    app.run_live(args, frontend_factory=functools.partial(costed_oracle, str(sequence), cost), viz=viz)
     return json.loads((out / "live_summary.json").read_text())
+
+
+class FrameLoopClock:
+    """Sums the time of every `LiveLoop.step` and of the view's per-frame hook (benchmark instrumentation)."""
+
+    def __init__(self) -> None:
+        import time
+
+        from runtime.live.loop import LiveLoop
+        from runtime.viz.live import LiveViz
+
+        self.seconds, self.frames = 0.0, 0
+        for cls, name in ((LiveLoop, "step"), (LiveViz, "frame")):
+            original = getattr(cls, name)
+
+            def timed(*a, _original=original, _counts=name == "step", **k):
+                start = time.perf_counter()
+                try:
+                    return _original(*a, **k)
+                finally:
+                    self.seconds += time.perf_counter() - start
+                    self.frames += int(_counts)
+
+            setattr(cls, name, timed)
+
+    def take(self) -> float:
+        """Milliseconds per frame since the last take."""
+        ms = 1e3 * self.seconds / max(self.frames, 1)
+        self.seconds, self.frames = 0.0, 0
+        return ms
+
+
+def viz_cost(seconds: float) -> None:
+    """Frame-loop ms per frame with --viz off and on (save:FILE.rrd), alternating, same flight and cost."""
+    from runtime.viz.logger import start_viz
+    from runtime.viz.options import VizOptions, VizTarget
+
+    sequence = flight_sequence("loop2")
+    cost = measure_cost(REPO / "models" / "tiny", "tiny model (measured)")
+    clock = FrameLoopClock()
+    times: dict[bool, list[float]] = {False: [], True: []}
+    with tempfile.TemporaryDirectory() as tmp:
+        for index, on in enumerate((False, True, False, True)):
+            out = Path(tmp) / f"run{index}"
+            viz = start_viz(VizOptions((VizTarget("save", path=out / "live.rrd"),)), 4.2) if on else None
+            summary = run_live(sequence, cost, out, seconds, viz)
+            times[on].append(clock.take())
+            size = (out / "live.rrd").stat().st_size / 2**20 if on else 0.0
+            print(
+                f"viz {'on ' if on else 'off'}: {summary['frames']} frames, {100 * summary['tracked_fraction']:.1f} % "
+                f"tracked, frame loop {times[on][-1]:.2f} ms per frame" + (f", recording {size:.1f} MiB" if on else ""),
+                flush=True,
+            )
+    off, on = sum(times[False]) / 2, sum(times[True]) / 2
+    print(f"frame loop with --viz / without: {on:.2f} / {off:.2f} ms per frame = {on / off:.3f} x")
 
 
 def fmt(value: float | None, spec: str) -> str:
@@ -96,7 +156,11 @@ def main() -> None:
     parser.add_argument("--only", help="comma-separated cost names to run: free,tiny,fp32,int8")
     parser.add_argument("--flights", help="comma-separated flights for the int8 rows (default: all)")
     parser.add_argument("--duration", type=float, help="seconds per run (default: the whole flight)")
+    parser.add_argument("--viz-cost", type=float, metavar="S", help="only: the frame-loop cost of --viz, S s per run")
     args = parser.parse_args()
+    if args.viz_cost:
+        viz_cost(args.viz_cost)
+        return
     costs = {
         "free": FREE,
         "tiny": measure_cost(REPO / "models" / "tiny", "tiny model (measured)"),

@@ -8,6 +8,7 @@ import json
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -123,3 +124,21 @@ def test_without_viz_rerun_is_never_imported(tiny_tum: Path, tmp_path: Path) -> 
     result = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=300)
     assert result.stdout.split(maxsplit=1) == ["0", "[]\n"], result.stderr
     assert json.loads((out / "summary.json").read_text())["frames"] == 4
+
+
+def test_a_viewer_that_is_not_there_does_not_stop_the_run(tiny_tum: Path, tmp_path: Path, capsys) -> None:
+    """`connect:` to a port nobody listens on: the run writes its folder, exit 0, within the view's bound."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    out = tmp_path / "out"
+    start = time.monotonic()
+    assert (
+        main(
+            ["--tum", str(tiny_tum), "-o", str(out), "--config", "tumrgbd", "-q", "--viz", f"connect:127.0.0.1:{port}"]
+        )
+        == 0
+    )
+    assert time.monotonic() - start < 120
+    assert json.loads((out / "summary.json").read_text())["frames"] == 4
+    assert "viz: logged" in capsys.readouterr().err

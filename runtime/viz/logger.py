@@ -1,21 +1,28 @@
-"""The view's own thread: a bounded queue the run drops events into, never waiting, and Rerun behind it.
+"""The view's own process: a bounded queue the run drops events into, never waiting, and Rerun behind it.
 
-`submit` is all the run calls (a put that never blocks: when the thread is behind, the event is
-dropped and counted). `start` opens the targets in the caller's thread, so a port in use or an
-unwritable recording is one error line before any frame. A failure later on (a viewer that went
-away, a full disk under the recording) is one warning and the view stops; the run goes on.
-`close` drains what is queued (bounded) and finishes the recording.
+Why a process and not a thread: turning maps into point clouds, JPEG and Rerun's Arrow batches is
+Python work that holds the GIL, which would stall the frame loop; a spawned, niced process shares
+no GIL and yields the CPU to the SLAM. `submit` is all the run calls: a put that never blocks
+(when the view is behind, the event is dropped and counted). `start` spawns the process and waits
+until it has opened the targets, so a port in use or an unwritable recording is one error line
+before any frame. A failure later on (a viewer that went away, a full disk under the recording,
+the process gone) is one warning and the view stops; the run goes on. `close` lets the process
+drain its queue and finish the recording, within a bound: a Rerun that hangs (its file sink
+blocks every flush after a write error) is ended, never waited for.
 """
 
 from __future__ import annotations
 
+import contextlib
+import multiprocessing
+import os
 import queue
+import signal
 import socket
 import sys
-import threading
 import time
-import uuid
 from collections import Counter
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,9 +31,13 @@ from runtime.viz.options import VizOptions, VizTarget
 from vista_edge.errors import ConfigError
 
 PROGRAM = "vista-edge"
-QUEUE_EVENTS = 64  # beyond this the thread is behind: new events are dropped (counted)
+QUEUE_EVENTS = 64  # beyond this the view is behind: new events are dropped (counted)
 SERVER_MEMORY = "512MiB"  # what the robot's gRPC server keeps for late viewers (oldest dropped first)
-_STOP = object()
+START_TIMEOUT_S = 60.0  # spawning Python and importing rerun on a slow robot
+CLOSE_TIMEOUT_S = 10.0
+NICENESS = 10  # the view yields the CPU to the frame loop and the keyframe process
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+_STOP = "stop"
 
 
 class RateLimit:
@@ -65,16 +76,21 @@ class VizLogger:
     def __init__(self, options: VizOptions, conf_thres: float) -> None:
         self.options = options
         self.conf_thres = conf_thres
-        self._queue: queue.Queue[Any] = queue.Queue(QUEUE_EVENTS)
-        self._logged: Counter[str] = Counter()
+        context = multiprocessing.get_context("spawn")
+        self._queue = context.Queue(QUEUE_EVENTS)
+        self._conn, child_conn = context.Pipe()
+        self._process = context.Process(
+            target=_viz_main,
+            args=(options, conf_thres, self._queue, child_conn, os.getpid()),
+            name="vista-edge-viz",
+            daemon=True,
+        )
         self._dropped: Counter[str] = Counter()
-        self._error: str | None = None
-        self._thread: threading.Thread | None = None
-        self._stream: Any = None
+        self._stopped = False
 
     @property
     def dropped(self) -> int:
-        """Events dropped so far (the view was behind, or stopped)."""
+        """Events dropped so far on this side (the view was behind, or stopped)."""
         return sum(self._dropped.values())
 
     @property
@@ -82,96 +98,53 @@ class VizLogger:
         return any(target.kind == "web" for target in self.options.targets)
 
     def start(self) -> None:
-        """Open every target (imports rerun); ConfigError with the fix when one cannot be opened."""
-        import rerun as rr
-
-        from runtime.viz.scene import RerunScene, blueprint
-
-        stream = rr.RecordingStream("vista-edge", recording_id=str(uuid.uuid4()))
-        sinks = [self._sink(rr, target) for target in self.options.targets]
-        try:
-            stream.set_sinks(*sinks, default_blueprint=blueprint())
-        except (RuntimeError, ValueError, OSError) as err:
-            raise ConfigError(f"--viz: cannot open {self._names()} ({err}): choose other ports or paths") from None
-        for target in self.options.targets:
-            if target.kind == "web":
-                self._serve_web(rr, target)
-        self._stream = stream
-        scene = RerunScene(stream, view_max=self.options.view_max, conf_thres=self.conf_thres)
-        self._thread = threading.Thread(target=self._run, args=(scene,), name="viz", daemon=True)
-        self._thread.start()
+        """Spawn the view and wait until its targets are open; ConfigError with the fix when one is not."""
+        with _stops_blocked():
+            self._process.start()
+        if not self._conn.poll(START_TIMEOUT_S):
+            self._process.kill()
+            raise ConfigError(f"--viz: the view did not start within {START_TIMEOUT_S:.0f} s: run without --viz")
+        kind, payload = self._conn.recv()
+        if kind == "error":
+            self._process.join(CLOSE_TIMEOUT_S)
+            raise ConfigError(payload)
+        for line in payload:
+            print(f"{PROGRAM}: {line}", file=sys.stderr)
 
     def submit(self, event: Event) -> None:
         """Queue `event` for the view; dropped (and counted) when the view is behind or stopped."""
-        if self._error is None:
+        if not self._stopped:
             try:
                 self._queue.put_nowait(event)
                 return
             except queue.Full:
-                pass
+                if not self._process.is_alive():
+                    self._stop_with(f"the view process ended (exit code {self._process.exitcode})")
         self._dropped[type(event).__name__] += 1
 
-    def close(self, timeout_s: float = 5.0) -> VizReport:
-        """Log what is queued (at most `timeout_s`), then finish the recording and the streams."""
-        if self._thread is not None:
-            try:
-                self._queue.put(_STOP, timeout=timeout_s)
-            except queue.Full:
-                self._error = self._error or "still behind at the end"
-            self._thread.join(timeout_s)
-        if self._stream is not None:
-            try:
-                self._stream.flush()
-            except Exception as err:  # a view that fails must not fail the run
-                self._warn(err)
-        return VizReport(dict(self._logged), dict(self._dropped), self._error)
-
-    def _run(self, scene: Any) -> None:
-        while (event := self._queue.get()) is not _STOP:
-            if self._error is not None:
-                self._dropped[type(event).__name__] += 1
-                continue
-            try:
-                scene.log(event)
-                self._logged[type(event).__name__] += 1
-            except Exception as err:  # a view that fails must not fail the run
-                self._warn(err)
-
-    def _warn(self, err: BaseException) -> None:
-        if self._error is None:
-            self._error = f"{type(err).__name__}: {err}"
-            print(f"{PROGRAM}: warning: viz stopped ({self._error}); the run goes on", file=sys.stderr)
-
-    def _sink(self, rr: Any, target: VizTarget) -> Any:
-        if target.kind == "save":
-            try:
-                target.path.absolute().parent.mkdir(parents=True, exist_ok=True)
-                return rr.FileSink(str(target.path))
-            except (OSError, RuntimeError) as err:
-                problem = f"--viz save:{target.path}: cannot create it ({err})"
-                raise ConfigError(f"{problem}: choose a writable path") from None
-        if target.kind == "web":
-            return rr.GrpcServerSink(port=target.grpc_port, server_memory_limit=SERVER_MEMORY)
-        return rr.GrpcSink(target.url)
-
-    def _serve_web(self, rr: Any, target: VizTarget) -> None:
+    def close(self, timeout_s: float = CLOSE_TIMEOUT_S) -> VizReport:
+        """Let the view log what is queued and finish the recording (at most `timeout_s`), then end it."""
+        logged: dict[str, int] = {}
+        dropped = Counter(self._dropped)
+        error = None
         try:
-            rr.serve_web_viewer(web_port=target.web_port, open_browser=False)
-        except RuntimeError as err:
-            raise ConfigError(
-                f"--viz web: cannot serve the web viewer on port {target.web_port} ({err}): "
-                "choose free ports with --viz web:HTTP_PORT:GRPC_PORT"
-            ) from None
-        host = socket.gethostname()
-        print(
-            f"{PROGRAM}: viz: open http://{host}:{target.web_port}/?url=rerun%2Bhttp://{host}:{target.grpc_port}/proxy "
-            f"in a browser (web viewer port {target.web_port}, gRPC port {target.grpc_port}; "
-            "use this machine's address if its name does not resolve)",
-            file=sys.stderr,
-        )
+            self._queue.put(_STOP, timeout=timeout_s)
+            if self._conn.poll(timeout_s):
+                logged, child_dropped, error = self._conn.recv()
+                dropped.update(child_dropped)
+            else:
+                error = f"the view did not finish within {timeout_s:.0f} s"
+        except (queue.Full, EOFError, OSError):
+            error = f"the view process ended (exit code {self._process.exitcode})"
+        self._queue.cancel_join_thread()  # never wait at exit for events the view will not read
+        self._process.join(timeout_s)
+        if self._process.is_alive():
+            self._process.kill()
+        return VizReport(logged, dict(dropped), error)
 
-    def _names(self) -> str:
-        return ", ".join(f"save:{t.path}" if t.kind == "save" else t.kind for t in self.options.targets)
+    def _stop_with(self, error: str) -> None:
+        self._stopped = True
+        print(f"{PROGRAM}: warning: viz stopped ({error}); the run goes on", file=sys.stderr)
 
 
 def start_viz(options: VizOptions, conf_thres: float) -> VizLogger | None:
@@ -183,12 +156,111 @@ def start_viz(options: VizOptions, conf_thres: float) -> VizLogger | None:
     return logger
 
 
-def end_viz(logger: VizLogger | None, stopped: Any) -> None:
-    """Finish the view and say what reached it; a web viewer stays up until a stop signal (`stopped()`)."""
+def end_viz(logger: VizLogger | None, stopped: Callable[[], bool]) -> None:
+    """A web viewer stays up until a stop signal (`stopped()`); then finish the view and say what reached it."""
     if logger is None:
         return
-    print(f"{PROGRAM}: {logger.close().describe(logger.options.targets)}", file=sys.stderr)
     if logger.serves_web and not stopped():
         print(f"{PROGRAM}: viz: the run is done; the web viewer stays up until Ctrl-C", file=sys.stderr)
         while not stopped():
             time.sleep(0.2)
+    print(f"{PROGRAM}: {logger.close().describe(logger.options.targets)}", file=sys.stderr)
+
+
+@contextlib.contextmanager
+def _stops_blocked() -> Iterator[None]:
+    """Stop signals held while the view is spawned: it inherits the mask and ignores them before
+    unblocking (a Ctrl-C reaches the whole process group; the run, not the view, decides when it ends)."""
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+# -- the view's process -----------------------------------------------------------------------
+
+
+def _viz_main(options: VizOptions, conf_thres: float, events: Any, conn: Any, parent: int) -> None:
+    """Open the targets, log events until told to stop (or the parent is gone), report, finish."""
+    for number in (*STOP_SIGNALS, signal.SIGXFSZ):  # SIGXFSZ: a file-size limit fails the write instead
+        signal.signal(number, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+    os.nice(NICENESS)
+    try:
+        stream, lines = _open(options)
+    except ConfigError as err:
+        conn.send(("error", str(err)))
+        return
+    from runtime.viz.scene import RerunScene
+
+    conn.send(("ready", lines))
+    scene = RerunScene(stream, view_max=options.view_max, conf_thres=conf_thres)
+    logged: Counter[str] = Counter()
+    dropped: Counter[str] = Counter()
+    error = None
+    while True:
+        try:
+            event = events.get(timeout=1.0)
+        except queue.Empty:
+            if os.getppid() != parent:
+                os._exit(0)  # the run was killed: nothing to report to
+            continue
+        if isinstance(event, str):
+            break
+        if error is not None:
+            dropped[type(event).__name__] += 1
+            continue
+        try:
+            scene.log(event)
+            logged[type(event).__name__] += 1
+        except Exception as err:  # a view that fails must not fail the run
+            error = f"{type(err).__name__}: {err}"
+            print(f"{PROGRAM}: warning: viz stopped ({error}); the run goes on", file=sys.stderr)
+    try:
+        stream.flush(timeout_sec=CLOSE_TIMEOUT_S / 2)
+    except RuntimeError as err:  # a full disk: Rerun's file sink hangs every later flush and its exit
+        error = error or f"the recording could not be finished ({err}); it holds what was written before"
+        conn.send((dict(logged), dict(dropped), error))
+        os._exit(0)
+    conn.send((dict(logged), dict(dropped), error))
+    stream.disconnect()  # the recording's footer
+
+
+def _open(options: VizOptions) -> tuple[Any, list[str]]:
+    """The recording stream with every target as a sink, and the lines to print; ConfigError naming the fix."""
+    import uuid
+
+    import rerun as rr
+
+    from runtime.viz.scene import blueprint
+
+    stream = rr.RecordingStream("vista-edge", recording_id=str(uuid.uuid4()))
+    sinks, lines = [], []
+    names = ", ".join(f"save:{t.path}" if t.kind == "save" else t.kind for t in options.targets)
+    try:
+        for target in options.targets:
+            if target.kind == "save":
+                target.path.absolute().parent.mkdir(parents=True, exist_ok=True)
+                sinks.append(rr.FileSink(str(target.path)))
+            elif target.kind == "web":
+                sinks.append(rr.GrpcServerSink(port=target.grpc_port, server_memory_limit=SERVER_MEMORY))
+            else:
+                sinks.append(rr.GrpcSink(target.url))
+        stream.set_sinks(*sinks, default_blueprint=blueprint())
+        for target in options.targets:
+            if target.kind == "web":
+                rr.serve_web_viewer(web_port=target.web_port, open_browser=False)
+                lines.append(_web_line(target))
+    except (RuntimeError, ValueError, OSError) as err:
+        raise ConfigError(f"--viz: cannot open {names} ({err}): choose other ports or paths") from None
+    return stream, lines
+
+
+def _web_line(target: VizTarget) -> str:
+    host = socket.gethostname()
+    return (
+        f"viz: open http://{host}:{target.web_port}/?url=rerun%2Bhttp://{host}:{target.grpc_port}/proxy "
+        f"in a browser (web viewer port {target.web_port}, gRPC port {target.grpc_port}; "
+        "use this machine's address if its name does not resolve)"
+    )

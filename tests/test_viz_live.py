@@ -1,0 +1,43 @@
+"""`--viz save:` on a live run (realtime-paced rendered flight, the scenes oracle as the frontend, the real
+entry point): the recording holds every anchor's point cloud, the tracked camera, quality and lost state,
+and the frame-loop time, against what `live_summary.json` counted."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import REPO
+from live_helpers import free_udp_port
+from oracle_frontend import render_sequence
+from test_viz_recording import last, read_rrd
+
+pytestmark = pytest.mark.slow
+
+
+def test_live_run_records_the_growing_map(tmp_path: Path) -> None:
+    folder = render_sequence("loop2")
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "runtime.cli", "--tum", str(folder), "--realtime", "--duration", "8", "-q"]
+    command += ["--frontend-factory", "live_factories:loop2_oracle", "--udp-json", f"127.0.0.1:{free_udp_port()}"]
+    command += ["-o", str(out), "--viz", f"save:{tmp_path / 'live.rrd'}"]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(REPO / "tests")])}
+    result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, env=env, timeout=240)
+    assert result.returncode == 0, result.stderr
+    assert "viz: logged" in result.stderr and "Traceback" not in result.stderr
+    summary = json.loads((out / "live_summary.json").read_text())
+    rows = read_rrd(tmp_path / "live.rrd")
+    clouds = {e for e in rows if e.startswith("/world/keyframes/") and e.endswith("/points")}
+    dropped = int(result.stderr.split(" dropped)")[0].rsplit("(", 1)[1])
+    assert len(clouds) >= summary["anchors_received"] - dropped >= 5
+    assert all(len(last(rows, entity, "Points3D:positions")) > 100 for entity in clouds)
+    qualities = [q for batch in rows["/state/quality"] for q in batch.column("Scalars:scalars").to_pylist()]
+    assert len(qualities) >= 20 and all(-1 <= q[0] <= 100 for q in qualities)
+    tracked = [t[0] for batch in rows["/state/tracked"] for t in batch.column("Scalars:scalars").to_pylist()]
+    assert set(tracked) <= {0.0, 1.0} and np.mean(tracked) > 0.5  # the oracle tracks most frames
+    assert "/timings/frame_loop_ms" in rows and "/world/camera" in rows and "/world/live_path" in rows
