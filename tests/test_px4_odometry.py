@@ -196,17 +196,28 @@ def test_time_usec_is_on_the_clock_our_timesync_answers_with(px4):
     assert before_ns <= odometry.time_usec * 1000 <= reply.tc1  # one clock: ODOMETRY's µs, TIMESYNC's ns
 
 
+def test_a_lost_frame_never_reaches_px4_whose_default_would_fuse_it(px4):
+    output, reader = px4.output, px4.reader
+    output.submit(tracked_sample(0))
+    time.sleep(FRAME_S)
+    output.submit(lost_sample(1))
+    time.sleep(FRAME_S)
+    output.submit(tracked_sample(2))
+    reader.pump(0.3)
+    sent = [px4_visual_odometry(m) for m in reader.of_type("ODOMETRY")]
+    assert [read["quality"] for read in sent] == [tracked_sample(0).quality] * 2
+    assert output.counts.skipped_lost == 1
+    assert px4_quality_passes(lost_sample(1).quality, 0), "PX4's default EKF2_EV_QMIN 0 would have fused it"
+
+
 def test_the_readme_px4_block_drops_lost_frames_and_floors_at_the_measured_noise(px4):
     output, reader = px4.output, px4.reader
     parameters = readme_px4_parameters()
     output.submit(tracked_sample(0))
-    time.sleep(FRAME_S)
-    output.submit(lost_sample(1))
     reader.pump(0.3)
-    tracked, lost = (px4_visual_odometry(m) for m in reader.of_type("ODOMETRY"))
+    (tracked,) = (px4_visual_odometry(m) for m in reader.of_type("ODOMETRY"))
     minimum = int(parameters["EKF2_EV_QMIN"])
-    assert px4_quality_passes(tracked["quality"], minimum) and not px4_quality_passes(lost["quality"], minimum)
-    assert px4_quality_passes(lost["quality"], 0), "PX4's default EKF2_EV_QMIN 0 would fuse a lost frame"
+    assert px4_quality_passes(tracked["quality"], minimum) and not px4_quality_passes(lost_sample(1).quality, minimum)
     assert parameters["EKF2_EV_NOISE_MD"] == 0  # the sent variances count, the parameters are floors
     fused = px4_fused_variances(tracked["position_variance"], parameters["EKF2_EVP_NOISE"], 0)
     assert fused == [parameters["EKF2_EVP_NOISE"] ** 2] * 3, "our variances sit below the measured error"

@@ -189,8 +189,15 @@ class MavlinkOutput:
         return ok
 
     def _pose_messages(self, sample: PoseSample) -> list[mavlink2.MAVLink_message]:
-        """ODOMETRY, or the vision pair; PX4 gets ODOMETRY either way (it reads no VISION_SPEED_ESTIMATE)."""
-        if self.config.messages == "odometry" or self._state.autopilot == mavlink2.MAV_AUTOPILOT_PX4:
+        """ODOMETRY, or the vision pair; PX4 gets ODOMETRY either way (it reads no VISION_SPEED_ESTIMATE).
+
+        A lost pose goes only to ArduPilot's ODOMETRY, which drops quality -1 by default
+        (VISO_QUAL_MIN 0); PX4's default EKF2_EV_QMIN 0 checks no quality and would fuse it.
+        """
+        px4 = self._state.autopilot == mavlink2.MAV_AUTOPILOT_PX4
+        if sample.lost and (px4 or self.config.messages == "vision"):
+            return []  # the vision pair has no quality field: a lost pose would be fused as a good one
+        if self.config.messages == "odometry" or px4:
             if self.config.messages == "vision" and not self._px4_warned:
                 self._px4_warned = True
                 print(
@@ -199,8 +206,6 @@ class MavlinkOutput:
                     file=sys.stderr,
                 )
             return [odometry_message(self._mav, sample)]
-        if sample.lost:
-            return []  # the vision pair has no quality field: a lost pose would be fused as a good one
         return vision_messages(self._mav, sample)
 
     def _send_pose(self, sample: PoseSample) -> None:

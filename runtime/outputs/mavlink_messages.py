@@ -8,7 +8,8 @@ What the flight controllers read of them (checked against ArduPilot 4.7 `GCS_Com
   always VISO_VEL_M_NSE; `quality` below VISO_QUAL_MIN (default 0) is dropped. PX4 reads position,
   quaternion, velocity, their covariance diagonals (floored by EKF2_EVP/EVA/EVV_NOISE) and `quality`
   (dropped below EKF2_EV_QMIN when that is 1 or more: its default 0 checks nothing, so a lost
-  frame's quality -1 is fused unless EKF2_EV_QMIN is set; `tests/test_px4_odometry.py`).
+  frame's quality -1 would be fused; `MavlinkOutput` never sends PX4 a lost frame;
+  `tests/test_px4_odometry.py`).
 - VISION_POSITION_ESTIMATE: both; VISION_SPEED_ESTIMATE: ArduPilot only (PX4 has no handler).
 """
 
