@@ -155,3 +155,27 @@ def test_a_recorded_run_through_triton_writes_the_local_runs_trajectory(server, 
     assert remote["outages"] == 0 and remote["local_calls"] == 0 and remote["calls"] >= len(remote_poses)
     assert remote["bytes_up_per_keyframe"] >= 224 * 224 * 3 and remote["latency_ms_median"] > 0
     assert "remote: " + server.address in remote_run.stderr
+
+
+@pytest.mark.slow
+def test_a_live_replay_through_triton_writes_the_local_replays_keyframes(server, tmp_path):
+    """Paced slowly enough that the keyframe process sees every frame, a live replay is deterministic.
+
+    The loop ends at the last frame whether or not the keyframe process has taken it, so the
+    recording ends on a still camera (its last image three more times: no motion, no keyframe)."""
+    (tmp_path / "tum").mkdir()
+    tum = write_short_tum(tmp_path / "tum", 12)
+    stamp, name = (tum / "rgb.txt").read_text().splitlines()[-1].split()
+    still = [f"{float(stamp) + k / 30:.6f} {name}" for k in range(1, 4)]
+    (tum / "rgb.txt").write_text((tum / "rgb.txt").read_text() + "\n".join(still) + "\n")
+    replay = ("--tum", str(tum), "--realtime", "--realtime-speed", "0.03", "-q")  # 1.1 s a frame: keeps up on 2 cores
+    local_run = run_cli(*replay, "-o", str(tmp_path / "local"), "--providers", "cpu")
+    assert local_run.returncode == 0, local_run.stderr
+    remote_run = run_cli(*replay, "-o", str(tmp_path / "remote"), "--frontend", server.address)
+    assert remote_run.returncode == 0, remote_run.stderr
+    local_poses, remote_poses = trajectory(tmp_path / "local"), trajectory(tmp_path / "remote")
+    assert local_poses.shape == remote_poses.shape and len(local_poses) > 5
+    assert np.array_equal(local_poses[:, 0], remote_poses[:, 0])
+    assert np.abs(local_poses[:, 1:] - remote_poses[:, 1:]).max() <= 1e-5
+    remote = json.loads((tmp_path / "remote" / "summary.json").read_text())["remote"]
+    assert remote["outages"] == 0 and remote["calls"] > 0
