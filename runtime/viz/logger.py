@@ -20,6 +20,7 @@ import queue
 import signal
 import socket
 import sys
+import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Iterator
@@ -77,14 +78,18 @@ class VizLogger:
         self.options = options
         self.conf_thres = conf_thres
         context = multiprocessing.get_context("spawn")
-        self._queue = context.Queue(QUEUE_EVENTS)
+        # a plain queue and pipes, no multiprocessing.Queue: its semaphores would need the resource
+        # tracker, which the live run stops with the keyframe process (runtime.live.worker)
+        self._queue: queue.Queue[Any] = queue.Queue(QUEUE_EVENTS)
+        child_events, self._events = context.Pipe(duplex=False)
         self._conn, child_conn = context.Pipe()
         self._process = context.Process(
             target=_viz_main,
-            args=(options, conf_thres, self._queue, child_conn, os.getpid()),
+            args=(options, conf_thres, child_events, child_conn, os.getpid()),
             name="vista-edge-viz",
             daemon=True,
         )
+        self._feeder = threading.Thread(target=self._feed, name="viz-feed", daemon=True)
         self._dropped: Counter[str] = Counter()
         self._stopped = False
 
@@ -110,6 +115,7 @@ class VizLogger:
             raise ConfigError(payload)
         for line in payload:
             print(f"{PROGRAM}: {line}", file=sys.stderr)
+        self._feeder.start()
 
     def submit(self, event: Event) -> None:
         """Queue `event` for the view; dropped (and counted) when the view is behind or stopped."""
@@ -118,9 +124,20 @@ class VizLogger:
                 self._queue.put_nowait(event)
                 return
             except queue.Full:
-                if not self._process.is_alive():
-                    self._stop_with(f"the view process ended (exit code {self._process.exitcode})")
+                pass
         self._dropped[type(event).__name__] += 1
+
+    def _feed(self) -> None:
+        """Pickle and send queued events to the view (this thread waits when the view is behind, not the run)."""
+        while True:
+            event = self._queue.get()
+            try:
+                self._events.send(event)
+            except (OSError, EOFError):
+                self._stop_with(f"the view process ended (exit code {self._process.exitcode})")
+                return
+            if isinstance(event, str):
+                return
 
     def close(self, timeout_s: float = CLOSE_TIMEOUT_S) -> VizReport:
         """Let the view log what is queued and finish the recording (at most `timeout_s`), then end it."""
@@ -136,7 +153,6 @@ class VizLogger:
                 error = f"the view did not finish within {timeout_s:.0f} s"
         except (queue.Full, EOFError, OSError):
             error = f"the view process ended (exit code {self._process.exitcode})"
-        self._queue.cancel_join_thread()  # never wait at exit for events the view will not read
         self._process.join(timeout_s)
         if self._process.is_alive():
             self._process.kill()
@@ -187,6 +203,7 @@ def _viz_main(options: VizOptions, conf_thres: float, events: Any, conn: Any, pa
         signal.signal(number, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
     os.nice(NICENESS)
+    _leave_resource_tracker()
     try:
         stream, lines = _open(options)
     except ConfigError as err:
@@ -200,12 +217,14 @@ def _viz_main(options: VizOptions, conf_thres: float, events: Any, conn: Any, pa
     dropped: Counter[str] = Counter()
     error = None
     while True:
-        try:
-            event = events.get(timeout=1.0)
-        except queue.Empty:
+        if not events.poll(1.0):
             if os.getppid() != parent:
                 os._exit(0)  # the run was killed: nothing to report to
             continue
+        try:
+            event = events.recv()
+        except EOFError:
+            os._exit(0)
         if isinstance(event, str):
             break
         if error is not None:
@@ -225,6 +244,18 @@ def _viz_main(options: VizOptions, conf_thres: float, events: Any, conn: Any, pa
         os._exit(0)
     conn.send((dict(logged), dict(dropped), error))
     stream.disconnect()  # the recording's footer
+
+
+def _leave_resource_tracker() -> None:
+    """Close the resource tracker's pipe that spawning handed us (we register nothing): a live run
+    stops the tracker with its keyframe process and would wait for every process holding it."""
+    from multiprocessing import resource_tracker
+
+    fd = getattr(resource_tracker._resource_tracker, "_fd", None)
+    if fd is not None:
+        with contextlib.suppress(OSError):
+            os.close(fd)
+        resource_tracker._resource_tracker._fd = None
 
 
 def _open(options: VizOptions) -> tuple[Any, list[str]]:
