@@ -367,7 +367,7 @@ def test_a_keyframe_process_killed_mid_run_keeps_the_poses_and_says_why(tmp_path
         os.kill(_keyframe_process(run.process.pid), signal.SIGKILL)  # what the out-of-memory killer does
         code = run.finish()
     assert code == 2
-    assert_one_line_error(run, "the keyframe process died mid-run (killed by SIGKILL")
+    assert_one_line_error(run, "the keyframe process died (killed by SIGKILL")
     live = strict_json(out / "live_summary.json")
     assert "killed by SIGKILL" in live["keyframe_process_error"]
     rows = read_pose_csv(out / "live_poses.csv")

@@ -72,6 +72,28 @@ class TrackResult:
         return self.world_T_cam is None
 
 
+MIN_FOV_DEG = 10.0  # a long telephoto
+MAX_FOV_DEG = 170.0  # a fisheye
+
+
+def implausible_intrinsics(K: np.ndarray) -> str | None:
+    """Why a keyframe's estimated K cannot be a camera's (None when it can).
+
+    The network's focal length comes from its own pointmap; an untrained or wrong model gives
+    a negative or absurd one, and tracking on it would stream confident garbage (PnP still fits).
+    """
+    fx, fy = float(K[0, 0]), float(K[1, 1])
+    if not (np.all(np.isfinite(K)) and fx > 0 and fy > 0):
+        return f"focal length {fx:.3g} px"
+    fov = (
+        np.degrees(2 * np.arctan(0.5 * IMAGE_SIZE / min(fx, fy))),
+        np.degrees(2 * np.arctan(0.5 * IMAGE_SIZE / max(fx, fy))),
+    )
+    if max(fov) > MAX_FOV_DEG or min(fov) < MIN_FOV_DEG:
+        return f"field of view {min(fov):.0f}-{max(fov):.0f} deg"
+    return None
+
+
 def split_sim3(world_T: np.ndarray) -> tuple[np.ndarray, float]:
     """Sim(3) -> (SE(3), scale)."""
     scale = float(np.cbrt(np.linalg.det(world_T[:3, :3])))

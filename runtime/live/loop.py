@@ -157,8 +157,17 @@ class LiveLoop:
         if snapshot.anchor is not None:
             self.stats.anchors_received += 1
             self.tracker.add_anchor(snapshot.anchor)
-            self._waiting.append(snapshot.anchor)
-            self._rangefinder_ratio(snapshot.anchor)
+            refused = self.tracker.refused.get(snapshot.anchor.keyframe_id)
+            if refused is None:
+                self._waiting.append(snapshot.anchor)
+                self._rangefinder_ratio(snapshot.anchor)
+            elif len(self.tracker.refused) == 1:
+                print(
+                    f"vista-edge: warning: keyframe {snapshot.anchor.keyframe_id}: the network's intrinsics give a "
+                    f"{refused}, which no camera has: its map is not tracked on and frames go out lost; a random "
+                    "or wrong model does this (the bundled tiny model has random weights), export your trained one",
+                    file=sys.stderr,
+                )
         if correction is not None:
             self.stats.corrections += 1
         return correction

@@ -47,6 +47,7 @@ def live_summary(loop: LiveLoop, source: Any, wall_s: float, stopped_by: str | N
         "urgent_frames": stats.urgent_frames,
         "anchors_received": stats.anchors_received,
         "anchors_skipped": stats.anchors_skipped,
+        "anchors_refused_intrinsics": len(loop.tracker.refused),
         "keyframe_switches": stats.keyframe_switches,
         "keyframes": stats.keyframes,
         "snapshot_generation": stats.snapshot_generation,

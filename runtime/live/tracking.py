@@ -27,7 +27,16 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from runtime.live.anchor import KeyframeAnchor, TrackResult, lift, pixels, split_sim3, transform_pose, valid_mask
+from runtime.live.anchor import (
+    KeyframeAnchor,
+    TrackResult,
+    implausible_intrinsics,
+    lift,
+    pixels,
+    split_sim3,
+    transform_pose,
+    valid_mask,
+)
 from runtime.live.frames import invert_rigid, rigid
 from runtime.live.relocalise import OrbMatcher
 from runtime.live.track_store import Candidates, MapPoints
@@ -75,6 +84,7 @@ class FrameTracker:
         self._placement: dict[int, np.ndarray] = {}  # per anchor: tracking's pose = placement @ SLAM's pose
         self._history: dict[int, np.ndarray] = {}  # capture_ns -> tracked world_T_cam
         self.placed_by_tracking = 0
+        self.refused: dict[int, str] = {}  # keyframe id -> why its map is not tracked on
         self._corners: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._seen: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # capture_ns -> (track ids, pixels) then
         self._next_id = 0
@@ -105,7 +115,15 @@ class FrameTracker:
         return int(self._points.anchored.sum())
 
     def add_anchor(self, anchor: KeyframeAnchor) -> None:
-        """Take a new keyframe into the local map (it leads once `hand_over` brought it to the present)."""
+        """Take a new keyframe into the local map (it leads once `hand_over` brought it to the present).
+
+        A keyframe whose estimated intrinsics no camera has is left out (`refused`): its map would
+        track, and the stream would go out confident and wrong.
+        """
+        reason = implausible_intrinsics(anchor.K)
+        if reason is not None:
+            self.refused[anchor.keyframe_id] = reason
+            return
         slam_pose = np.asarray(anchor.world_T_cam, dtype=np.float64)
         placement = self._place(anchor, slam_pose)
         self.anchors[anchor.keyframe_id] = anchor

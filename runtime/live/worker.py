@@ -367,7 +367,7 @@ class KeyframeProcess:
         else:
             cause = f"exit code {code}"
         return KeyframeProcessError(
-            f"the keyframe process died mid-run ({cause}): the live poses and live_summary.json are kept, the map "
+            f"the keyframe process died ({cause}): the live poses and live_summary.json are kept, the map "
             "and the pipeline's output folder are lost; check `dmesg` for the out-of-memory killer"
         )
 
