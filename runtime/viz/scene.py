@@ -163,14 +163,15 @@ class RerunScene:
         self.stream.log(f"world/keyframes/{view.keyframe_id}/points", rr.Points3D(points, colors=colors))
 
     def _snap(self, poses: MapPoses) -> None:
-        moved = [k for k, pose in poses.world_T_keyframes.items() if k in self._poses]
+        """Re-log every shown keyframe's pose (clouds move with their transforms) and the lines between them."""
         new = poses.world_T_keyframes
-        shift = max((float(np.linalg.norm(new[k][:3, 3] - self._poses[k][:3, 3])) for k in moved), default=0.0)
-        for k in moved:
-            self._poses[k] = poses.world_T_keyframes[k]
+        shown = [k for k in new if k in self._poses]
+        shift = max((float(np.linalg.norm(new[k][:3, 3] - self._poses[k][:3, 3])) for k in shown), default=0.0)
+        for k in shown:
+            self._poses[k] = new[k]
             self._log_pose(k)
         self._log_map()
-        self.stream.log("events", rr.TextLog(f"pose graph: {len(moved)} keyframes moved, at most {shift:.3f}"))
+        self.stream.log("events", rr.TextLog(f"pose graph: {len(shown)} keyframes re-posed, largest shift {shift:.3f}"))
 
     def _loops(self, loops: LoopEdges) -> None:
         new = [edge for edge in loops.edges if edge not in set(self._edges)]
