@@ -1,8 +1,8 @@
 """The view's own process: a bounded queue the run drops events into, never waiting, and Rerun behind it.
 
 Why a process and not a thread: turning maps into point clouds, JPEG and Rerun's Arrow batches is
-Python work that holds the GIL, which would stall the frame loop; a spawned, niced process shares
-no GIL and yields the CPU to the SLAM. `submit` is all the run calls: a put that never blocks
+Python work that holds the GIL, which would stall the frame loop; a spawned process at idle priority shares
+no GIL and runs only on CPU time the SLAM leaves (SCHED_IDLE). `submit` is all the run calls: a put that never blocks
 (when the view is behind, the event is dropped and counted). `start` spawns the process and waits
 until it has opened the targets, so a port in use or an unwritable recording is one error line
 before any frame. A failure later on (a viewer that went away, a full disk under the recording,
@@ -36,7 +36,7 @@ QUEUE_EVENTS = 64  # beyond this the view is behind: new events are dropped (cou
 SERVER_MEMORY = "512MiB"  # what the robot's gRPC server keeps for late viewers (oldest dropped first)
 START_TIMEOUT_S = 60.0  # spawning Python and importing rerun on a slow robot
 CLOSE_TIMEOUT_S = 10.0
-NICENESS = 10  # the view yields the CPU to the frame loop and the keyframe process
+NICENESS = 19  # where SCHED_IDLE is missing: the view still yields the CPU to the SLAM
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 _STOP = "stop"
 
@@ -202,7 +202,7 @@ def _viz_main(options: VizOptions, conf_thres: float, events: Any, conn: Any, pa
     for number in (*STOP_SIGNALS, signal.SIGXFSZ):  # SIGXFSZ: a file-size limit fails the write instead
         signal.signal(number, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
-    os.nice(NICENESS)
+    _idle_priority()
     _leave_resource_tracker()
     try:
         stream, lines = _open(options)
@@ -244,6 +244,14 @@ def _viz_main(options: VizOptions, conf_thres: float, events: Any, conn: Any, pa
         os._exit(0)
     conn.send((dict(logged), dict(dropped), error))
     stream.disconnect()  # the recording's footer
+
+
+def _idle_priority() -> None:
+    """Run only on CPU time the frame loop and the keyframe process leave (Linux SCHED_IDLE), else nice 19."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):
+        os.nice(NICENESS)
 
 
 def _leave_resource_tracker() -> None:
