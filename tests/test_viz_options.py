@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
 import socket
 import subprocess
 import sys
@@ -142,3 +144,28 @@ def test_a_viewer_that_is_not_there_does_not_stop_the_run(tiny_tum: Path, tmp_pa
     assert time.monotonic() - start < 120
     assert json.loads((out / "summary.json").read_text())["frames"] == 4
     assert "viz: logged" in capsys.readouterr().err
+
+
+def test_a_view_process_that_dies_does_not_stop_the_run(tiny_tum: Path, tmp_path: Path, monkeypatch, capsys) -> None:
+    """The view's process killed mid-run (SIGKILL): one warning, the run writes its folder, exit 0."""
+    from runtime.viz import recorded
+
+    real_step = recorded.RecordedViz.step
+
+    def step(self, slam, result) -> None:
+        if result.frame_index == 1:
+            os.kill(self.logger._process.pid, signal.SIGKILL)
+            self.logger._process.join(10)
+        real_step(self, slam, result)
+
+    monkeypatch.setattr(recorded.RecordedViz, "step", step)
+    out = tmp_path / "out"
+    assert (
+        main(
+            ["--tum", str(tiny_tum), "-o", str(out), "--config", "tumrgbd", "-q", "--viz", f"save:{tmp_path / 'r.rrd'}"]
+        )
+        == 0
+    )
+    assert json.loads((out / "summary.json").read_text())["frames"] == 4
+    err = capsys.readouterr().err
+    assert err.count("warning: viz stopped (the view process ended") == 1 and "Traceback" not in err

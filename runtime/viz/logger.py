@@ -145,6 +145,8 @@ class VizLogger:
         dropped = Counter(self._dropped)
         error = None
         try:
+            if self._stopped:
+                raise EOFError
             self._queue.put(_STOP, timeout=timeout_s)
             if self._conn.poll(timeout_s):
                 logged, child_dropped, error = self._conn.recv()
