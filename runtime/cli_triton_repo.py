@@ -46,7 +46,7 @@ def add_batching_arguments(parser: argparse.ArgumentParser) -> None:
         "--views-per-robot", type=positive_int, default=64, help="tokens kept per robot, newest use first (default 64)"
     )
     group.add_argument(
-        "--robot-idle", type=positive_float, default=900.0, metavar="S", help="drop a robot silent this long (900)"
+        "--robot-idle", type=positive_float, default=60.0, metavar="S", help="drop a robot silent this long (60)"
     )
 
 

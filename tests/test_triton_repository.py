@@ -49,11 +49,12 @@ def test_every_config_parses_and_matches_the_manifest(tmp_path):
     assert files == ["manifest.json", "model.py", "protocol.py", "stateful.py"]
 
 
-def test_without_batching_each_tensor_spells_out_batch_1(tmp_path):
+def test_without_batching_each_execution_gets_one_request_and_robots_still_share(tmp_path):
     out = write_repository(TINY_MODEL, tmp_path / "repo", RepositoryOptions(batching=False, gpu=False))
     frontend = read_pbtxt(out / p.MODEL_NAME / "config.pbtxt")
-    assert frontend.max_batch_size == 0 and frontend.sequence_batching.WhichOneof("strategy_choice") == "direct"
-    assert all(t.dims[0] == 1 for t in [*frontend.input, *frontend.output])
+    oldest = frontend.sequence_batching.oldest
+    assert frontend.max_batch_size == 1 and list(oldest.preferred_batch_size) == [1]
+    assert oldest.max_queue_delay_microseconds == 0 and oldest.max_candidate_sequences == 16
     group = read_pbtxt(out / "encoder" / "config.pbtxt").instance_group[0]
     assert group.kind == group.KIND_CPU
 

@@ -69,6 +69,13 @@ def test_the_least_recently_used_views_leave_first_and_come_back_by_put():
     assert pair(frontend, "r", 4, 0)[p.POSE_RAW][0, 0, 0] == 4
 
 
+def test_a_robot_that_ends_leaves_no_cache():
+    frontend = StatefulFrontend(FakeGraphs())
+    encode(frontend, "r", 0, 1)
+    end = {p.OP: np.array([[p.OP_END]], np.int32), p.VIEWS: np.array([[-1, -1]])}
+    assert frontend.handle("r", end)[p.MISSING].tolist() == [[-1, -1]] and frontend.held("r") == []
+
+
 def test_a_silent_robot_is_dropped_after_its_idle_time():
     now = [0.0]
     frontend = StatefulFrontend(FakeGraphs(), idle_s=10.0, clock=lambda: now[0])

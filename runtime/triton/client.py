@@ -14,6 +14,8 @@ A transport failure or a call slower than the address's timeout raises `Unreacha
 
 from __future__ import annotations
 
+import atexit
+import contextlib
 import random
 import time
 from dataclasses import dataclass, field
@@ -78,6 +80,7 @@ class TritonFrontend:
         self._client = grpcclient.InferenceServerClient(address.target)
         self._started = False
         self._next_view = 0
+        atexit.register(self.close)  # a robot that exits frees its slot on the server
 
     def check(self) -> None:
         """UnreachableError unless the server answers and has the frontend model ready."""
@@ -153,7 +156,9 @@ class TritonFrontend:
         confs = out[p.wire_name(p.PTS_CONF, self.address.wire)][0].astype(np.float32, copy=False)
         return PairResult(**poses, pts3d_i=pts3d[0], conf_i=confs[0], pts3d_j=pts3d[1], conf_j=confs[1])
 
-    def _infer(self, op: str, inputs: dict[str, np.ndarray], names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    def _infer(
+        self, op: str, inputs: dict[str, np.ndarray], names: tuple[str, ...], end: bool = False
+    ) -> dict[str, np.ndarray]:
         grpc = self._grpc
         tensors = []
         for name, value in inputs.items():
@@ -162,7 +167,7 @@ class TritonFrontend:
             tensors.append(tensor)
         outputs = [grpc.InferRequestedOutput(name) for name in names]
         start = time.perf_counter()
-        result = self._call(tensors, outputs)
+        result = self._call(tensors, outputs, end)
         seconds = time.perf_counter() - start
         arrays = {name: result.as_numpy(name) for name in names}
         arrays = {name: value for name, value in arrays.items() if value is not None}
@@ -170,7 +175,7 @@ class TritonFrontend:
         self.stats.add(op, up, sum(value.nbytes for value in arrays.values()), seconds)
         return arrays
 
-    def _call(self, tensors: list[Any], outputs: list[Any]) -> Any:
+    def _call(self, tensors: list[Any], outputs: list[Any], end: bool) -> Any:
         """One infer; START again when the server has lost this robot's sequence (restarted, or idle too long)."""
         for _ in range(2):
             try:
@@ -180,6 +185,7 @@ class TritonFrontend:
                     outputs=outputs,
                     sequence_id=self.robot_id,
                     sequence_start=not self._started,
+                    sequence_end=end,
                     parameters={p.WIRE_PARAMETER: self.address.wire},
                     client_timeout=self.address.timeout_s,
                 )
@@ -193,6 +199,15 @@ class TritonFrontend:
             self._started = True
             return result
         raise RemoteError(f"{self.address} does not accept this robot's sequence; restart the server")
+
+    def close(self) -> None:
+        """Tell the server this robot is done (its sequence slot and cache go now, not after the idle time)."""
+        if self._started:
+            inputs = {p.OP: np.array([[p.OP_END]], np.int32), p.VIEWS: np.array([[-1, -1]], np.int64)}
+            with contextlib.suppress(UnreachableError, RemoteError):
+                self._infer("end", inputs, (p.MISSING,), end=True)
+            self._started = False
+        self._client.close()
 
     def reconnect(self) -> None:
         """A fresh channel (gRPC's own reconnect backs off for up to two minutes)."""

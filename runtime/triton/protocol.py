@@ -6,7 +6,8 @@ without batching. A robot is one sequence of Triton's sequence batcher: its corr
 the model as the `ROBOT` control input, and all its requests go to the same model instance.
 The robot sends a keyframe's image once (`ENCODE`), then asks for pairs by view id (`PAIR`); the
 server answers a pair whose tokens it no longer holds with their ids in `MISSING`, and the robot
-sends those tokens back (`PUT`) and asks again.
+sends those tokens back (`PUT`) and asks again. A robot that closes sends `END`, which frees its
+sequence slot and its cache at once instead of after the idle time.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import numpy as np
 
 MODEL_NAME = "vista_frontend"
 
-OP_ENCODE, OP_PAIR, OP_PUT = 0, 1, 2
+OP_ENCODE, OP_PAIR, OP_PUT, OP_END = 0, 1, 2, 3  # END: the robot is done, its cache goes (sent with sequence END)
 
 # inputs
 OP = "OP"  # int32 (1, 1)

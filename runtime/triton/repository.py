@@ -39,11 +39,11 @@ class RepositoryOptions:
     gpu: bool = True  # graphs on KIND_GPU (False: KIND_CPU)
     tensorrt: bool = False  # onnxruntime's TensorRT accelerator for the graphs
     tensorrt_fp16: bool = True
-    batching: bool = True  # robots' requests batched by the sequence batcher (oldest strategy)
+    batching: bool = True  # robots' requests batched by the sequence batcher (oldest strategy; off: batch 1)
     max_batch: int = 8
     queue_delay_us: int = 2000
     max_robots: int = 16  # sequences the batcher holds at once
-    robot_idle_s: float = 900.0  # a robot silent this long loses its slot and its cache
+    robot_idle_s: float = 60.0  # a robot silent this long loses its slot and its cache (it sends START again)
     views_per_robot: int = 64
     graphs: str = "bls"  # bls: the repository's onnxruntime models; vista-edge: in-process (vista-edge serve)
     model_dir: str = ""  # for graphs=vista-edge
@@ -106,11 +106,13 @@ def graph_config(name: str, entry: GraphEntry, options: RepositoryOptions) -> di
 
 
 def frontend_config(enc_dim: int, options: RepositoryOptions) -> dict:
-    """The stateful frontend (`protocol`): Python backend, one sequence per robot."""
-    lead = [] if options.batching else [1]
+    """The stateful frontend (`protocol`): Python backend, one sequence per robot.
+
+    The `oldest` strategy keeps `max_robots` sequences going at once; with batching off it hands
+    the model one request per execution (`direct` would give the whole model to one robot at a time)."""
 
     def t(name: str, dtype: str, dims: list[int], optional: bool | None = None) -> dict:
-        tensor = {"name": name, "data_type": dtype, "dims": lead + dims}
+        tensor = {"name": name, "data_type": dtype, "dims": dims}
         return tensor if optional is None else {**tensor, "optional": optional}
 
     wire = {"fp32": "TYPE_FP32", "fp16": "TYPE_FP16"}
@@ -121,16 +123,12 @@ def frontend_config(enc_dim: int, options: RepositoryOptions) -> dict:
             t(p.wire_name(p.PTS3D, name), dtype, [2, 224, 224, 3]),
             t(p.wire_name(p.PTS_CONF, name), dtype, [2, 224, 224]),
         ]
-    if options.batching:
-        strategy = {
-            "oldest": {
-                "max_candidate_sequences": options.max_robots,
-                "preferred_batch_size": [options.max_batch],
-                "max_queue_delay_microseconds": options.queue_delay_us,
-            }
-        }
-    else:
-        strategy = {"direct": {}}
+    batch = options.max_batch if options.batching else 1
+    oldest = {
+        "max_candidate_sequences": options.max_robots,
+        "preferred_batch_size": [batch],
+        "max_queue_delay_microseconds": options.queue_delay_us if options.batching else 0,
+    }
     corrid = {"kind": "CONTROL_SEQUENCE_CORRID", "data_type": "TYPE_UINT64"}
     parameters = {
         "graphs": options.graphs,
@@ -141,7 +139,7 @@ def frontend_config(enc_dim: int, options: RepositoryOptions) -> dict:
     return {
         "name": p.MODEL_NAME,
         "backend": "python",
-        "max_batch_size": options.max_batch if options.batching else 0,
+        "max_batch_size": batch,
         "input": [
             t(p.OP, "TYPE_INT32", [1]),
             t(p.VIEWS, "TYPE_INT64", [2]),
@@ -153,7 +151,7 @@ def frontend_config(enc_dim: int, options: RepositoryOptions) -> dict:
         "sequence_batching": {
             "max_sequence_idle_microseconds": int(options.robot_idle_s * 1e6),
             "control_input": [{"name": p.ROBOT, "control": [corrid]}],
-            **strategy,
+            "oldest": oldest,
         },
         "instance_group": [{"count": 1, "kind": "KIND_CPU"}],
         "version_policy": {"specific": {"versions": [options.version]}},

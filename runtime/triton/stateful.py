@@ -52,7 +52,7 @@ class StatefulFrontend:
         self,
         graphs: Graphs,
         views_per_robot: int = 64,
-        idle_s: float = 900.0,
+        idle_s: float = 60.0,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.graphs = graphs
@@ -84,9 +84,14 @@ class StatefulFrontend:
             tokens = np.ascontiguousarray(_field(inputs, p.TOKENS_IN)[0], dtype=np.float32)
             self._store(robot, cache, int(views[0]), tokens)
             return {p.MISSING: np.full((1, 2), -1, np.int64)}
+        if op == p.OP_END:
+            with self._lock:
+                self._caches.pop(robot, None)
+                self._seen.pop(robot, None)
+            return {p.MISSING: np.full((1, 2), -1, np.int64)}
         if op == p.OP_PAIR:
             return self._pair(robot, cache, int(views[0]), int(views[1]), inputs.get(p.MIN_CONF), wire)
-        raise RequestError(f"unknown operation {op}: expected {p.OP_ENCODE}, {p.OP_PAIR} or {p.OP_PUT}")
+        raise RequestError(f"unknown operation {op}: expected {p.OP_ENCODE}, {p.OP_PAIR}, {p.OP_PUT} or {p.OP_END}")
 
     def _cache(self, robot: str) -> OrderedDict[int, np.ndarray]:
         """This robot's cache; robots silent for longer than `idle_s` are dropped first. Holds the lock."""
