@@ -8,6 +8,7 @@ with one, the local model answers meanwhile. Either way every result equals the 
 
 from __future__ import annotations
 
+import importlib.util
 import threading
 import time
 
@@ -23,6 +24,8 @@ from runtime.triton.client import TritonFrontend
 from runtime.triton.resilient import ResilientFrontend
 
 pytest.importorskip("tritonclient.grpc")
+if importlib.util.find_spec("pytriton") is None:  # its tritonserver; .ci/run installs it (README, Set up)
+    pytest.skip("needs nvidia-pytriton: pip install --no-deps 'nvidia-pytriton>=0.7'", allow_module_level=True)
 KEYFRAMES = 8
 
 

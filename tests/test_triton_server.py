@@ -8,6 +8,7 @@ trajectory; a server that is not there is one line and exit 2.
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import subprocess
 import sys
@@ -23,6 +24,8 @@ from runtime.triton.address import parse_address
 from runtime.triton.client import TritonFrontend
 
 pytest.importorskip("tritonclient.grpc")
+if importlib.util.find_spec("pytriton") is None:  # its tritonserver; .ci/run installs it (README, Set up)
+    pytest.skip("needs nvidia-pytriton: pip install --no-deps 'nvidia-pytriton>=0.7'", allow_module_level=True)
 
 
 @pytest.fixture(scope="module")
