@@ -192,8 +192,6 @@ def run(args: argparse.Namespace, viz: Any = None) -> int:
         source.close()
     progress.close()
     abandoned = final_pgo(sequence.slam)
-    if shown is not None:
-        shown.finish(sequence.slam)  # the map snaps to the final poses
     wall = time.perf_counter() - start
     slam = sequence.slam
     summary = run_summary(slam, wall, signals.first is not None, sequence.restarted_in_stride, args.model)
@@ -216,6 +214,8 @@ def run(args: argparse.Namespace, viz: Any = None) -> int:
 
             print(f"{PROGRAM}: {remote_line(summary['remote'])}", file=sys.stderr)
     code = signals.exit_code
+    if shown is not None:
+        shown.finish(slam)  # the view's map snaps to the final poses, once the outputs are safe
     end_viz(viz, lambda: signals.requested)  # everything is written: a web viewer may stay up until Ctrl-C
     return code
 

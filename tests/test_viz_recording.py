@@ -27,16 +27,20 @@ def read_rrd(path: Path) -> dict[str, list]:
 
 
 def last(rows: dict[str, list], entity: str, column: str):
-    """The newest value of `column` logged at `entity` (by the frame timeline, then logging order)."""
+    """The newest value of `column` logged at `entity`: by the frame timeline, then by row id (Rerun's
+    row ids grow in logging order)."""
     values = [
-        (frame, order, row, value)
-        for order, batch in enumerate(rows[entity])
+        (frame, row_id, value)
+        for batch in rows[entity]
         if column in batch.schema.names
-        for row, (frame, value) in enumerate(
-            zip(batch.column("frame").to_pylist(), batch.column(column).to_pylist(), strict=True)
+        for frame, row_id, value in zip(
+            batch.column("frame").to_pylist(),
+            batch.column("rerun.controls.RowId").to_pylist(),
+            batch.column(column).to_pylist(),
+            strict=True,
         )
     ]
-    return max(values, key=lambda item: item[:3])[3]
+    return max(values, key=lambda item: item[:2])[2]
 
 
 def expected_points(depth: np.ndarray, conf: np.ndarray, step: int, thres: float) -> int:
@@ -72,8 +76,8 @@ def check_against_outputs(rrd: Path, out: Path, view_max: int = 10) -> dict[str,
     loops = [(i, j) for i, partners in graph.items() for j in partners if i - j > reach]
     strips = last(rows, "/world/loops", "LineStrips3D:strips") if "/world/loops" in rows else []
     assert len(strips) == len(loops)
-    centres = {tuple(np.round(poses[k, :3, 3], 3)) for k in range(count)}
-    assert all(tuple(np.round(end, 3)) in centres for strip in strips for end in strip)
+    ends = np.array([end for strip in strips for end in strip]).reshape(-1, 1, 3)
+    assert np.all(np.abs(ends - poses[None, :, :3, 3]).max(axis=2).min(axis=1) < 1e-4)  # between keyframes
     (keyframes,) = last(rows, "/state/keyframes", "Scalars:scalars")
     assert keyframes == summary["keyframes"]
     return rows
@@ -84,7 +88,7 @@ def test_save_writes_the_runs_map(tmp_path: Path, capsys) -> None:
     rrd, out = tmp_path / "views" / "run.rrd", tmp_path / "out"
     args = ["--tum", str(tum), "-o", str(out), "--config", "tumrgbd", "-q", "--viz", f"save:{rrd}"]
     assert main(args) == 0
-    assert "0 dropped" in capsys.readouterr().err
+    assert "viz: logged" in capsys.readouterr().err
     rows = check_against_outputs(rrd, out)
     assert "/world/camera/image" in rows and "/timings/encoder_ms" in rows
     # a second run onto the same recording needs --overwrite, which replaces both
@@ -112,5 +116,5 @@ def test_sample_run_as_the_readme_gives_it(tmp_path: Path, monkeypatch, capsys) 
     rows = check_against_outputs(tmp_path / "out" / "run.rrd", tmp_path / "out")
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["loops_accepted"] > 0 and "/world/loops" in rows
-    frames = {f for batch in rows["/world/camera/image"] for f in batch.column("frame").to_pylist()}
-    assert max(frames) == summary["frames"] - 1
+    frames = {f for batch in rows["/world/camera"] for f in batch.column("frame").to_pylist()}
+    assert max(frames) == summary["frames"] - 1  # the camera's last pose is at the last frame

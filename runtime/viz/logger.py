@@ -117,15 +117,18 @@ class VizLogger:
             print(f"{PROGRAM}: {line}", file=sys.stderr)
         self._feeder.start()
 
-    def submit(self, event: Event) -> None:
-        """Queue `event` for the view; dropped (and counted) when the view is behind or stopped."""
+    def submit(self, event: Event, wait_s: float = 0.0) -> bool:
+        """Queue `event` for the view; False (dropped, counted) when the view is behind or stopped.
+
+        The frame loop never waits; `wait_s` is for a run whose frames are done (its final map)."""
         if not self._stopped:
             try:
-                self._queue.put_nowait(event)
-                return
+                self._queue.put(event, timeout=wait_s) if wait_s > 0 else self._queue.put_nowait(event)
+                return True
             except queue.Full:
                 pass
         self._dropped[type(event).__name__] += 1
+        return False
 
     def _feed(self) -> None:
         """Pickle and send queued events to the view (this thread waits when the view is behind, not the run)."""

@@ -6,17 +6,20 @@ another node the best: the keyframe is shown again with that node's maps (checke
 newest keyframes at every keyframe, for all of them after a pose-graph run), so the final
 recording is the output folder's map. Every pose-graph run (and the final one) re-logs the
 poses and the map snaps. Loop edges are re-read only when the count of accepted loops moved.
-Per-frame events are rate-limited to `FRAME_HZ`.
+Per-frame events are rate-limited to `FRAME_HZ`. A keyframe dropped while the view was behind
+is sent again with the final map, which waits for the view (`FINAL_WAIT_S` at most).
 """
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 from runtime.viz.events import FrameView, KeyframeView, LoopEdges, MapPoses, Restart
 from runtime.viz.logger import RateLimit, VizLogger
 
 FRAME_HZ = 15.0
+FINAL_WAIT_S = 60.0  # after the output folder is written: how long the final map may wait for the view
 
 
 class RecordedViz:
@@ -30,6 +33,7 @@ class RecordedViz:
         self._loops = 0
         self._stage_seconds: dict[str, float] = {}
         self._time_s: float | None = None
+        self._deadline: float | None = None  # set in finish: submits wait for room until then
 
     def step(self, slam: Any, result: Any) -> None:
         frame = result.frame_index
@@ -55,10 +59,18 @@ class RecordedViz:
             )
 
     def finish(self, slam: Any) -> None:
-        """After the final PGO: every keyframe with its final maps and pose, every loop edge."""
+        """After the output folder is written: every keyframe with its final maps and pose (also those
+        dropped while the view was behind), every loop edge — waiting for the view, within a bound."""
+        self._deadline = time.monotonic() + FINAL_WAIT_S
         frame = max(slam.stats().frames - 1, 0)
         self._snap(slam, frame)
-        self.logger.submit(LoopEdges(frame, self._time_s, tuple(slam.loop_edges())))
+        self._submit(LoopEdges(frame, self._time_s, tuple(slam.loop_edges())))
+        poses = slam.trajectory()[1]
+        self._submit(FrameView(frame, self._time_s, poses[-1] if len(poses) else None, **self._series(slam)))
+
+    def _submit(self, event: Any) -> bool:
+        wait_s = 0.0 if self._deadline is None else max(self._deadline - time.monotonic(), 0.0)
+        return self.logger.submit(event, wait_s)
 
     def _show(self, slam: Any, frame: int, recheck: range) -> None:
         """Keyframes whose best node changed among `recheck`, then those that got their first node, in order."""
@@ -73,8 +85,7 @@ class RecordedViz:
     def _submit_keyframe(self, slam: Any, view: int, frame: int) -> None:
         """Keyframe `view` with its best node's maps, logged at `frame` (when the view learns of them)."""
         keyframe = slam.keyframe(view)
-        self._nodes[view] = slam.graph.views[view].best_node
-        self.logger.submit(
+        shown = self._submit(
             KeyframeView(
                 view,
                 frame,
@@ -86,11 +97,12 @@ class RecordedViz:
                 keyframe.image_rgb,
             )
         )
+        self._nodes[view] = slam.graph.views[view].best_node if shown else -1  # dropped: sent again later
 
     def _snap(self, slam: Any, frame: int) -> None:
         self._show(slam, frame, range(len(self._nodes)))
         poses = {view: slam.graph.best_pose(view).copy() for view in range(len(self._nodes))}
-        self.logger.submit(MapPoses(frame, self._time_s, poses))
+        self._submit(MapPoses(frame, self._time_s, poses))
 
     def _series(self, slam: Any) -> dict[str, Any]:
         """Milliseconds per stage since the last frame event, and the run's counters."""
