@@ -113,6 +113,7 @@ def main() -> None:
     parser.add_argument("--model", default=str(REPO / "models" / "tiny"))
     parser.add_argument("--keyframes", type=int, default=20, help="keyframes per robot per row")
     parser.add_argument("--robots", default="1,2,4")
+    parser.add_argument("--rounds", type=int, default=2, help="rounds of every row, interleaved; medians printed")
     args = parser.parse_args()
     from runtime.frontend import OnnxFrontend
     from vista_edge.contract import read_manifest
@@ -120,37 +121,44 @@ def main() -> None:
     counts = [int(x) for x in args.robots.split(",")]
     images = shots(0, args.keyframes)
     local = OnnxFrontend(args.model, providers="cpu")
-    keyframe_work(local, shots(99, 3))
-    local_s = keyframe_work(local, images) / args.keyframes
-    port = free_port()
-    server = start_server(args.model, port)
-    rows = []
+    ports = {"on": free_port(), "off": free_port()}
+    servers = [start_server(args.model, ports["on"]), start_server(args.model, ports["off"], "--no-batching")]
+    times: dict[str, list[float]] = {}
+    rates: dict[tuple[str, int], list[float]] = {}
     try:
+        frontends = {"local": local}
         for wire in ("fp32", "fp16"):
-            frontend = remote(f"triton://127.0.0.1:{port}?wire={wire}")
-            keyframe_work(frontend, shots(99, 3))
-            frontend.stats.bytes_up = frontend.stats.bytes_down = 0
-            rows.append((wire, keyframe_work(frontend, images) / args.keyframes, frontend.stats))
-        batched = {n: throughput(f"triton://127.0.0.1:{port}", n, args.keyframes) for n in counts}
+            frontends[wire] = remote(f"triton://127.0.0.1:{ports['on']}?wire={wire}")
+        for frontend in frontends.values():
+            keyframe_work(frontend, shots(99, 3))  # warm-up
+        for wire in ("fp32", "fp16"):
+            frontends[wire].stats = type(frontends[wire].stats)()
+        for _ in range(args.rounds):  # interleaved: a busy moment of this shared machine hits every row alike
+            for name, frontend in frontends.items():
+                times.setdefault(name, []).append(keyframe_work(frontend, images) / args.keyframes)
+            for n in counts:
+                for batching, port in ports.items():
+                    rates.setdefault((batching, n), []).append(
+                        throughput(f"triton://127.0.0.1:{port}", n, args.keyframes)
+                    )
     finally:
-        stop_server(server)
-    server = start_server(args.model, port, "--no-batching")
-    try:
-        unbatched = {n: throughput(f"triton://127.0.0.1:{port}", n, args.keyframes) for n in counts}
-    finally:
-        stop_server(server)
+        for server in servers:
+            stop_server(server)
 
+    median = {name: float(np.median(values)) for name, values in times.items()}
+    rate = {key: float(np.median(values)) for key, values in rates.items()}
+    frames = args.keyframes * args.rounds
     name = Path(args.model).name
-    print(f"per keyframe (encode + 2 kept pairs), {name} model, CPU, loopback, {args.keyframes} keyframes:")
-    print(f"  {'local OnnxFrontend':22s} {local_s * 1e3:8.1f} ms")
-    for wire, seconds, stats in rows:
-        up, down = stats.bytes_up / args.keyframes, stats.bytes_down / args.keyframes
+    print(f"per keyframe (encode + 2 kept pairs), {name} model, CPU, loopback, median of {args.rounds} rounds:")
+    print(f"  {'local OnnxFrontend':22s} {median['local'] * 1e3:8.1f} ms")
+    for wire in ("fp32", "fp16"):
+        stats = frontends[wire].stats
+        up, down = stats.bytes_up / frames, stats.bytes_down / frames
         print(
-            f"  {'remote, ' + wire + ' wire':22s} {seconds * 1e3:8.1f} ms  {seconds / local_s:5.2f}x local   "
-            f"up {up / 1e3:7.1f} kB  down {down / 1e6:5.2f} MB"
+            f"  {'remote, ' + wire + ' wire':22s} {median[wire] * 1e3:8.1f} ms  {median[wire] / median['local']:5.2f}x "
+            f"local   up {up / 1e3:7.1f} kB  down {down / 1e6:5.2f} MB"
         )
-    enc_dim = 1024  # the full-size network's tokens (this model's: read_manifest(...).enc_dim)
-    tokens = 196 * enc_dim * 4
+    tokens = 196 * 1024 * 4  # the full-size network's tokens: 196 x 1024 float32
     print(
         f"  full-size network: its tokens add {tokens / 1e6:.2f} MB (fp32) / {tokens / 2e6:.2f} MB (fp16) down "
         f"per keyframe over this {read_manifest(args.model).enc_dim}-wide model's"
@@ -158,10 +166,8 @@ def main() -> None:
     print("server throughput, keyframes/s over all robots (each robot a process, its own sequence):")
     print(f"  {'robots':>6s} {'batching on':>12s} {'off':>8s} {'on/off':>7s} {'on vs 1 robot':>14s}")
     for n in counts:
-        print(
-            f"  {n:6d} {batched[n]:12.1f} {unbatched[n]:8.1f} {batched[n] / unbatched[n]:7.2f} "
-            f"{batched[n] / batched[counts[0]]:14.2f}"
-        )
+        on, off = rate[("on", n)], rate[("off", n)]
+        print(f"  {n:6d} {on:12.1f} {off:8.1f} {on / off:7.2f} {on / rate[('on', counts[0])]:14.2f}")
 
 
 if __name__ == "__main__":

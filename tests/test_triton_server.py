@@ -182,3 +182,13 @@ def test_a_live_replay_through_triton_writes_the_local_replays_keyframes(server,
     assert np.abs(local_poses[:, 1:] - remote_poses[:, 1:]).max() <= 1e-5
     remote = json.loads((tmp_path / "remote" / "summary.json").read_text())["remote"]
     assert remote["outages"] == 0 and remote["calls"] > 0
+
+
+def test_serve_on_a_busy_port_or_a_missing_model_is_one_line_and_exit_2(server, tmp_path):
+    busy = run_cli("serve", str(TINY_MODEL), "--port", str(server.port), "--address", "127.0.0.1")
+    assert busy.returncode == 2
+    assert busy.stderr.strip().startswith(f"vista-edge: error: cannot listen on 127.0.0.1:{server.port} (")
+    assert busy.stderr.strip().endswith("choose another --port") and len(busy.stderr.strip().splitlines()) == 1
+    missing = run_cli("serve", str(tmp_path / "none"), "--port", str(free_tcp_port()))
+    assert missing.returncode == 2 and len(missing.stderr.strip().splitlines()) == 1
+    assert "model folder" in missing.stderr
