@@ -169,3 +169,34 @@ def test_a_view_process_that_dies_does_not_stop_the_run(tiny_tum: Path, tmp_path
     assert json.loads((out / "summary.json").read_text())["frames"] == 4
     err = capsys.readouterr().err
     assert err.count("warning: viz stopped (the view process ended") == 1 and "Traceback" not in err
+
+
+def test_a_full_disk_under_the_recording_does_not_stop_the_run(tiny_tum: Path, tmp_path: Path, monkeypatch, capsys):
+    """The view's process may write 64 KiB (a file-size limit it inherits, as a disk that fills during a
+    flight): the recording fails after its start, the run writes its own folder and ends (exit 0) within
+    the view's bound, and says the recording could not be finished."""
+    import resource
+
+    from runtime.viz import logger
+
+    rrd = tmp_path / "full.rrd"
+    real_start = logger.VizLogger.start
+
+    def start_on_a_full_disk(self) -> None:
+        limits = resource.getrlimit(resource.RLIMIT_FSIZE)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024, limits[1]))
+        try:
+            real_start(self)  # the spawned view inherits the limit
+        finally:
+            resource.setrlimit(resource.RLIMIT_FSIZE, limits)
+
+    monkeypatch.setattr(logger.VizLogger, "start", start_on_a_full_disk)
+    out = tmp_path / "out"
+    start = time.monotonic()
+    assert main(["--tum", str(tiny_tum), "-o", str(out), "--config", "tumrgbd", "-q", "--viz", f"save:{rrd}"]) == 0
+    assert time.monotonic() - start < 180
+    assert json.loads((out / "summary.json").read_text())["frames"] == 4
+    assert (out / "pointcloud.ply").is_file()
+    err = capsys.readouterr().err
+    assert "viz: logged" in err and "the recording could not be finished" in err and "Traceback" not in err
+    assert rrd.stat().st_size <= 64 * 1024

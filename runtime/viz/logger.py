@@ -68,7 +68,8 @@ class VizReport:
         logged = ", ".join(f"{count} {kind}" for kind, count in sorted(self.logged.items())) or "nothing"
         where = ", ".join(str(t.path) if t.kind == "save" else t.kind for t in targets)
         dropped = sum(self.dropped.values())
-        return f"viz: logged {logged} ({dropped} dropped) -> {where}"
+        stopped = f"; the view stopped: {self.error}" if self.error else ""
+        return f"viz: logged {logged} ({dropped} dropped) -> {where}{stopped}"
 
 
 class VizLogger:
