@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+
 import pytest
 
 from runtime.triton.address import TritonAddress, is_remote, parse_address
@@ -38,3 +40,11 @@ def test_a_bad_address_is_one_line_naming_the_form(text, message):
     with pytest.raises(ConfigError, match=message) as caught:
         parse_address(text)
     assert "\n" not in str(caught.value)
+
+
+def test_frontend_and_frontend_factory_together_is_one_line():
+    from runtime.live.app import make_job
+
+    args = argparse.Namespace(frontend="triton://a:1", frontend_factory="m:f", output="out", model=None, config=None)
+    with pytest.raises(ConfigError, match="--frontend and --frontend-factory both name the network: keep one"):
+        make_job(args, None)
