@@ -1,9 +1,10 @@
-"""The view's own process: a bounded queue the run drops events into, never waiting, and Rerun behind it.
+"""The run's side of the view: a bounded queue the run drops events into, never waiting, and the view's process.
 
-Why a process and not a thread: turning maps into point clouds, JPEG and Rerun's Arrow batches is
-Python work that holds the GIL, which would stall the frame loop; a spawned process at idle priority shares
-no GIL and runs only on CPU time the SLAM leaves (SCHED_IDLE). `submit` is all the run calls: a put that never blocks
-(when the view is behind, the event is dropped and counted). `start` spawns the process and waits
+Why a process (`runtime.viz.process`) and not a thread: turning maps into point clouds, JPEG and
+Rerun's Arrow batches is Python work that holds the GIL, which would stall the frame loop; a
+spawned process at idle priority shares no GIL and runs only on CPU time the SLAM leaves.
+`submit` is all the run calls: a put that never blocks (when the view is behind, the event is
+dropped and counted); a feeder thread pickles and sends. `start` spawns the process and waits
 until it has opened the targets, so a port in use or an unwritable recording is one error line
 before any frame. A failure later on (a viewer that went away, a full disk under the recording,
 the process gone) is one warning and the view stops; the run goes on. `close` lets the process
@@ -18,7 +19,6 @@ import multiprocessing
 import os
 import queue
 import signal
-import socket
 import sys
 import threading
 import time
@@ -29,15 +29,13 @@ from typing import Any
 
 from runtime.viz.events import Event
 from runtime.viz.options import VizOptions, VizTarget
+from runtime.viz.process import STOP_SIGNALS, viz_main
 from vista_edge.errors import ConfigError
 
 PROGRAM = "vista-edge"
 QUEUE_EVENTS = 64  # beyond this the view is behind: new events are dropped (counted)
-SERVER_MEMORY = "512MiB"  # what the robot's gRPC server keeps for late viewers (oldest dropped first)
 START_TIMEOUT_S = 60.0  # spawning Python and importing rerun on a slow robot
 CLOSE_TIMEOUT_S = 10.0
-NICENESS = 19  # where SCHED_IDLE is missing: the view still yields the CPU to the SLAM
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 _STOP = "stop"
 
 
@@ -85,7 +83,7 @@ class VizLogger:
         child_events, self._events = context.Pipe(duplex=False)
         self._conn, child_conn = context.Pipe()
         self._process = context.Process(
-            target=_viz_main,
+            target=viz_main,
             args=(options, conf_thres, child_events, child_conn, os.getpid()),
             name="vista-edge-viz",
             daemon=True,
@@ -198,114 +196,3 @@ def _stops_blocked() -> Iterator[None]:
         yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
-
-
-# -- the view's process -----------------------------------------------------------------------
-
-
-def _viz_main(options: VizOptions, conf_thres: float, events: Any, conn: Any, parent: int) -> None:
-    """Open the targets, log events until told to stop (or the parent is gone), report, finish."""
-    for number in (*STOP_SIGNALS, signal.SIGXFSZ):  # SIGXFSZ: a file-size limit fails the write instead
-        signal.signal(number, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
-    _idle_priority()
-    _leave_resource_tracker()
-    try:
-        stream, lines = _open(options)
-    except ConfigError as err:
-        conn.send(("error", str(err)))
-        return
-    from runtime.viz.scene import RerunScene
-
-    conn.send(("ready", lines))
-    scene = RerunScene(stream, view_max=options.view_max, conf_thres=conf_thres)
-    logged: Counter[str] = Counter()
-    dropped: Counter[str] = Counter()
-    error = None
-    while True:
-        if not events.poll(1.0):
-            if os.getppid() != parent:
-                os._exit(0)  # the run was killed: nothing to report to
-            continue
-        try:
-            event = events.recv()
-        except EOFError:
-            os._exit(0)
-        if isinstance(event, str):
-            break
-        if error is not None:
-            dropped[type(event).__name__] += 1
-            continue
-        try:
-            scene.log(event)
-            logged[type(event).__name__] += 1
-        except Exception as err:  # a view that fails must not fail the run
-            error = f"{type(err).__name__}: {err}"
-            print(f"{PROGRAM}: warning: viz stopped ({error}); the run goes on", file=sys.stderr)
-    try:
-        stream.flush(timeout_sec=CLOSE_TIMEOUT_S / 2)
-    except RuntimeError as err:  # a full disk: Rerun's file sink hangs every later flush and its exit
-        error = error or f"the recording could not be finished ({err}); it holds what was written before"
-        conn.send((dict(logged), dict(dropped), error))
-        os._exit(0)
-    conn.send((dict(logged), dict(dropped), error))
-    stream.disconnect()  # the recording's footer
-
-
-def _idle_priority() -> None:
-    """Run only on CPU time the frame loop and the keyframe process leave (Linux SCHED_IDLE), else nice 19."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
-    except (AttributeError, OSError):
-        os.nice(NICENESS)
-
-
-def _leave_resource_tracker() -> None:
-    """Close the resource tracker's pipe that spawning handed us (we register nothing): a live run
-    stops the tracker with its keyframe process and would wait for every process holding it."""
-    from multiprocessing import resource_tracker
-
-    fd = getattr(resource_tracker._resource_tracker, "_fd", None)
-    if fd is not None:
-        with contextlib.suppress(OSError):
-            os.close(fd)
-        resource_tracker._resource_tracker._fd = None
-
-
-def _open(options: VizOptions) -> tuple[Any, list[str]]:
-    """The recording stream with every target as a sink, and the lines to print; ConfigError naming the fix."""
-    import uuid
-
-    import rerun as rr
-
-    from runtime.viz.scene import blueprint
-
-    stream = rr.RecordingStream("vista-edge", recording_id=str(uuid.uuid4()))
-    sinks, lines = [], []
-    names = ", ".join(f"save:{t.path}" if t.kind == "save" else t.kind for t in options.targets)
-    try:
-        for target in options.targets:
-            if target.kind == "save":
-                target.path.absolute().parent.mkdir(parents=True, exist_ok=True)
-                sinks.append(rr.FileSink(str(target.path)))
-            elif target.kind == "web":
-                sinks.append(rr.GrpcServerSink(port=target.grpc_port, server_memory_limit=SERVER_MEMORY))
-            else:
-                sinks.append(rr.GrpcSink(target.url))
-        stream.set_sinks(*sinks, default_blueprint=blueprint())
-        for target in options.targets:
-            if target.kind == "web":
-                rr.serve_web_viewer(web_port=target.web_port, open_browser=False)
-                lines.append(_web_line(target))
-    except (RuntimeError, ValueError, OSError) as err:
-        raise ConfigError(f"--viz: cannot open {names} ({err}): choose other ports or paths") from None
-    return stream, lines
-
-
-def _web_line(target: VizTarget) -> str:
-    host = socket.gethostname()
-    return (
-        f"viz: open http://{host}:{target.web_port}/?url=rerun%2Bhttp://{host}:{target.grpc_port}/proxy "
-        f"in a browser (web viewer port {target.web_port}, gRPC port {target.grpc_port}; "
-        "use this machine's address if its name does not resolve)"
-    )
