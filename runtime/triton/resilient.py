@@ -93,7 +93,7 @@ class ResilientFrontend:
         if self._down_since is None:
             self._down_since = now
             then = "the local model runs until it is back" if self.local is not None else "keyframe work waits for it"
-            log.warning("Triton server unreachable (%s): %s", reason, then)
+            log.warning("warning: Triton server unreachable (%s): %s", reason, then)
         self._next_try = now + self.address.retry_s
         self.remote.reconnect()
 
