@@ -9,8 +9,10 @@ with one, the local model answers meanwhile. Either way every result equals the 
 from __future__ import annotations
 
 import importlib.util
+import tempfile
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -67,10 +69,12 @@ def fly_through_an_outage(server, frontend, down_s: float) -> list:
     deadline = time.monotonic() + 60
     while len(done) < 3 and time.monotonic() < deadline:
         time.sleep(0.01)
+    killed_pid = server.process.pid
     server.kill()
     killed.set()
     time.sleep(down_s)
     server.start()
+    assert not list(Path(tempfile.gettempdir()).glob(f"vista-edge-serve-{killed_pid}-*"))  # removed at the restart
     robot.join(timeout=120)
     assert not robot.is_alive() and len(done) == KEYFRAMES
     return out["results"]

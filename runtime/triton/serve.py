@@ -35,6 +35,7 @@ from vista_edge.errors import ConfigError, ModelError
 PROGRAM = "vista-edge"
 ROOT = Path(__file__).resolve().parents[2]  # the folder that holds the runtime and vista_edge packages
 START_TIMEOUT_S = 120.0
+WORKSPACE_PREFIX = "vista-edge-serve-"  # + pid + random: the generated repository and backend folder
 
 
 def pytriton_server() -> Path:
@@ -83,6 +84,20 @@ def _die_with_parent() -> None:
     ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
+def remove_dead_workspaces() -> None:
+    """Workspaces of `serve` processes that were killed (kill -9, power cut) and could not clean up."""
+    for folder in Path(tempfile.gettempdir()).glob(f"{WORKSPACE_PREFIX}*-*"):
+        pid = folder.name[len(WORKSPACE_PREFIX) :].split("-")[0]
+        if not pid.isdigit():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            shutil.rmtree(folder, ignore_errors=True)
+        except PermissionError:  # another user's live server
+            pass
+
+
 def wait_ready(process: subprocess.Popen, port: int, timeout_s: float = START_TIMEOUT_S) -> None:
     import tritonclient.grpc as grpcclient
 
@@ -110,7 +125,8 @@ def serve(
     """Serve `model_dir` on gRPC `address:port` until `until()` (a stop signal); the server's exit code."""
     server = pytriton_server()
     check_port_free(address, port)
-    workspace = Path(tempfile.mkdtemp(prefix="vista-edge-serve-"))
+    remove_dead_workspaces()
+    workspace = Path(tempfile.mkdtemp(prefix=f"{WORKSPACE_PREFIX}{os.getpid()}-"))
     try:
         options = replace(options, graphs="vista-edge", model_dir=str(Path(model_dir).resolve()))
         repository = write_repository(model_dir, workspace / "repository", options)
