@@ -17,6 +17,8 @@ from live_helpers import free_udp_port
 from oracle_frontend import render_sequence
 from test_viz_recording import last, read_rrd
 
+from runtime.viz.scene import FULL_STEP
+
 pytestmark = pytest.mark.slow
 
 
@@ -35,7 +37,8 @@ def test_live_run_records_the_growing_map(tmp_path: Path) -> None:
     clouds = {e for e in rows if e.startswith("/world/keyframes/") and e.endswith("/points")}
     dropped = int(result.stderr.split(" dropped)")[0].rsplit("(", 1)[1])
     assert len(clouds) >= summary["anchors_received"] - dropped >= 5
-    assert all(len(last(rows, entity, "Points3D:positions")) > 100 for entity in clouds)
+    sizes = [len(last(rows, entity, "Points3D:positions")) for entity in clouds]  # confident pixels only
+    assert max(sizes) > 1000 and all(size <= (224 // FULL_STEP) ** 2 for size in sizes)
     qualities = [q for batch in rows["/state/quality"] for q in batch.column("Scalars:scalars").to_pylist()]
     assert len(qualities) >= 20 and all(-1 <= q[0] <= 100 for q in qualities)
     tracked = [t[0] for batch in rows["/state/tracked"] for t in batch.column("Scalars:scalars").to_pylist()]
