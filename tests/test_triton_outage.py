@@ -9,6 +9,8 @@ with one, the local model answers meanwhile. Either way every result equals the 
 from __future__ import annotations
 
 import importlib.util
+import json
+import signal
 import tempfile
 import threading
 import time
@@ -107,3 +109,28 @@ def test_killed_server_the_local_model_answers_until_it_is_back(server, local):
     assert frontend.remote.stats.calls == calls_after + 1 and view.view_id == KEYFRAMES
     summary = frontend.remote_summary()
     assert summary["outages"] == 1 and summary["local_calls"] > 0 and not summary["still_down_at_end"]
+
+
+@pytest.mark.slow
+def test_a_live_run_stopped_while_the_server_is_down_ends_in_one_line_and_keeps_its_poses(tmp_path):
+    """No --model: keyframe work waits for the server; a stop then gives up the wait instead of hanging."""
+    from fault_harness import SAMPLE, Run
+
+    serve = ServeProcess(free_tcp_port(), tmp_path / "serve.log").start()
+    out = tmp_path / "out"
+    live = ("--tum", str(SAMPLE), "--realtime", "--udp-json", "127.0.0.1:9", "-o", str(out))
+    run = Run("vista-edge", *live, "--frontend", serve.address)
+    try:
+        run.wait_for_phase("frames")
+    finally:
+        serve.kill()
+    time.sleep(1.0)  # frames go on meanwhile; keyframe work now waits for the dead server
+    run.send(signal.SIGTERM)
+    started = time.monotonic()
+    code = run.finish()
+    assert code == 2 and time.monotonic() - started < 60
+    errors = [line for line in run.lines if line.startswith("vista-edge: error: ")]
+    assert len(errors) == 1 and "stopped while keyframe work waited for the Triton server" in errors[0], run.stderr
+    assert "Traceback" not in run.stderr
+    live = json.loads((out / "live_summary.json").read_text())
+    assert live["frames"] > 0 and (out / "live_poses.tum").is_file() and (out / "live_poses.csv").is_file()

@@ -77,6 +77,10 @@ class StopSignals:
         """130 when the first signal was SIGINT, else 0 (SIGTERM / SIGHUP ask for a clean stop)."""
         return EXIT_SIGINT if self.first == "SIGINT" else 0
 
+    def request(self, name: str) -> None:
+        """Record a stop that came as a message, not a signal (the live keyframe process's parent asks)."""
+        self.received.append(name)
+
     def check(self) -> None:
         """Raise `Stopped` if a signal came (in raising mode one could be lost inside an import)."""
         if self.received:

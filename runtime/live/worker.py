@@ -43,7 +43,7 @@ from runtime.live.keyframes import MapSnapshot
 from runtime.sources.base import Frame
 from vista_edge.errors import KeyframeProcessError, VistaEdgeError
 from vista_edge.phases import HOLD_MAX_S
-from vista_edge.stop import STOP_SIGNALS, Abandoned
+from vista_edge.stop import STOP_SIGNALS, Abandoned, stop_signals
 
 FRAME, STOP, SHORTEN, URGENT, WANT, READY, UPDATE, ERROR, FINISHED, PHASE, GO = (
     "frame",
@@ -132,6 +132,7 @@ class _Inbox:
                 elif kind == STOP:
                     self.stop_info = payload
                     self.stopping.set()
+                    stop_signals().request("stop")  # work that waits (a remote frontend's retries) gives up
                 elif kind == SHORTEN:
                     self.shorten.set()
                     if self._abandonable and self._main is not None:

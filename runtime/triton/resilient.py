@@ -85,7 +85,11 @@ class ResilientFrontend:
                 self.local_calls += 1
                 return local()
             if self._stopping():
-                raise RemoteError(f"stopped while waiting for the Triton server {self.address} to come back")
+                raise RemoteError(
+                    f"stopped while keyframe work waited for the Triton server {self.address} to come back: what "
+                    "was already written is kept (a live run's poses and live_summary.json), the map is not; add "
+                    "--model DIR to fall back on a local model during outages"
+                )
             self._sleep(max(0.05, self._next_try - self._clock()))
 
     def _outage(self, reason: str) -> None:
