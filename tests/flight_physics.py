@@ -5,8 +5,8 @@ at 1 kHz into the vehicle's true state in NED: position, velocity, attitude, and
 moving so would measure (body rates; specific force, gravity included). The camera is mounted
 forward, looking along the body's x axis (`runtime.live.frames.BODY_R_CAM_FORWARD`).
 
-`JsonPhysics` answers SITL's servo packets with that state: physics time advances one SITL
-frame per packet, and SITL advances only as we answer. Before `flight_start_s` the vehicle
+`JsonPhysics` answers SITL's servo packets with that state (`JsonBackend`: physics time advances
+one SITL frame per packet, and SITL advances only as we answer). Before `flight_start_s` the vehicle
 sits still at the flight's first pose (on its pad).
 
 `PhysicsCamera` is the camera of the same flight on the same clock: frame n is captured when
@@ -119,13 +119,13 @@ class TruthTable:
         }
 
 
-class JsonPhysics:
-    """SITL's JSON physics from a `TruthTable` (see the module docstring); `time_s` is physics time."""
+class JsonBackend:
+    """Answers SITL's JSON servo packets with `state_at(physics_s)`: physics time advances one SITL
+    frame per packet, and SITL advances only as we answer (lock-step)."""
 
-    def __init__(self, port: int, truth: TruthTable) -> None:
-        self.truth = truth
+    def __init__(self, port: int, state_at: Callable[[float], dict]) -> None:
+        self.state_at = state_at
         self.time_s = 0.0
-        self.flight_start_s: float | None = None
         self.clock = (time.monotonic_ns(), 0.0)  # (host ns, physics s) at the newest packet
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind(("127.0.0.1", port))
@@ -145,8 +145,7 @@ class JsonPhysics:
                 continue
             self.time_s += 1.0 / max(frame_rate, 1)
             self.clock = (time.monotonic_ns(), self.time_s)
-            start = self.flight_start_s
-            state = {"timestamp": self.time_s, **self.truth.state(None if start is None else self.time_s - start)}
+            state = {"timestamp": self.time_s, **self.state_at(self.time_s)}
             # ArduPilot's JSON reader wants compact separators and one object per line.
             self._sock.sendto(("\n" + json.dumps(state, separators=(",", ":")) + "\n").encode(), sender)
 
@@ -159,6 +158,19 @@ class JsonPhysics:
         self._stop.set()
         self._thread.join(timeout=2.0)
         self._sock.close()
+
+
+class JsonPhysics(JsonBackend):
+    """SITL's JSON physics from a `TruthTable` (see the module docstring); `time_s` is physics time."""
+
+    def __init__(self, port: int, truth: TruthTable) -> None:
+        self.truth = truth
+        self.flight_start_s: float | None = None
+        super().__init__(port, self._state)
+
+    def _state(self, time_s: float) -> dict:
+        start = self.flight_start_s
+        return self.truth.state(None if start is None else time_s - start)
 
 
 class PhysicsCamera:

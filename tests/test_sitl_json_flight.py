@@ -11,15 +11,12 @@ this tests the output and the flight controller's fusion, not tracking accuracy.
 
 from __future__ import annotations
 
-import json
 import math
-import socket
-import struct
-import threading
 import time
 
 import numpy as np
 import pytest
+from flight_physics import GRAVITY, JsonBackend
 from live_helpers import free_udp_port
 from pymavlink import mavutil
 from sitl_helpers import JSON_PORT_BASE, free_instance, readme_ardupilot_parameters, running_sitl
@@ -30,8 +27,6 @@ from runtime.outputs.sample import PoseSample
 
 pytestmark = pytest.mark.slow
 
-GRAVITY = 9.80665
-JSON_MAGIC = 18458
 ON_PAD_S = 12.0  # physics time before the circle starts
 RADIUS_M = 2.0
 OMEGA = 2 * math.pi / 20.0  # a 20 s lap, 0.63 m/s
@@ -56,43 +51,15 @@ def truth(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return position, RADIUS_M * rate * tangent, RADIUS_M * (rate_dot * tangent + rate**2 * normal)
 
 
-class LockStepPhysics:
-    """Answers SITL's servo packets with the trajectory's state; physics time advances one frame per packet."""
-
-    def __init__(self, port: int) -> None:
-        self.time_s = 0.0
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.bind(("127.0.0.1", port))
-        self._sock.settimeout(0.2)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="json-physics", daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                packet, sender = self._sock.recvfrom(256)
-            except TimeoutError:
-                continue
-            magic, frame_rate, _ = struct.unpack_from("<HHI", packet)
-            if magic != JSON_MAGIC:
-                continue
-            self.time_s += 1.0 / max(frame_rate, 1)
-            position, velocity, accel = truth(self.time_s)
-            state = {
-                "timestamp": self.time_s,
-                "imu": {"gyro": [0.0, 0.0, 0.0], "accel_body": [*accel[:2], accel[2] - GRAVITY]},
-                "position": position.tolist(),
-                "velocity": velocity.tolist(),
-                "quaternion": [1.0, 0.0, 0.0, 0.0],
-            }
-            # ArduPilot's JSON reader wants compact separators and one object per line.
-            self._sock.sendto(("\n" + json.dumps(state, separators=(",", ":")) + "\n").encode(), sender)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
-        self._sock.close()
+def circle_state(time_s: float) -> dict:
+    """The JSON backend's state of the trajectory at physics time `time_s` (level, heading north)."""
+    position, velocity, accel = truth(time_s)
+    return {
+        "imu": {"gyro": [0.0, 0.0, 0.0], "accel_body": [*accel[:2], accel[2] - GRAVITY]},
+        "position": position.tolist(),
+        "velocity": velocity.tolist(),
+        "quaternion": [1.0, 0.0, 0.0, 0.0],
+    }
 
 
 def vision_sample(seq: int, t: float) -> PoseSample:
@@ -117,7 +84,7 @@ def vision_sample(seq: int, t: float) -> PoseSample:
 
 def test_a_moving_flight_stays_fused_and_follows_the_stream(tmp_path):
     instance = free_instance()
-    physics = LockStepPhysics(JSON_PORT_BASE + 10 * instance)
+    physics = JsonBackend(JSON_PORT_BASE + 10 * instance, circle_state)
     port = free_udp_port()
     parameters = {
         ("SERIAL1_PROTOCOL" if name.startswith("SERIAL") else name): value
