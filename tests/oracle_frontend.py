@@ -74,12 +74,17 @@ def render_sequence(name: str) -> Path:
                 cwd=SCENES_TOOL,
                 capture_output=True,
             )
-        try:
-            os.replace(Path(staging) / name, folder)
-        except OSError:  # another session finished the same render first
-            if not (folder / "gt.npz").is_file():
-                raise
+        publish_render(Path(staging) / name, folder)
     return folder
+
+
+def publish_render(rendered: Path, folder: Path) -> None:
+    """Rename a complete render into the cache in one step; a session that got there first wins."""
+    try:
+        os.replace(rendered, folder)
+    except OSError:
+        if not (folder / "gt.npz").is_file():
+            raise
 
 
 def _digest(view_u8: np.ndarray) -> str:

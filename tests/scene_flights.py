@@ -11,14 +11,13 @@ as the camera moved.
 from __future__ import annotations
 
 import json
-import os
 import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from oracle_frontend import SCENES_TOOL, scenes_cache
+from oracle_frontend import SCENES_TOOL, publish_render, scenes_cache
 
 if str(SCENES_TOOL) not in sys.path:
     sys.path.insert(0, str(SCENES_TOOL))
@@ -60,11 +59,7 @@ def still_sequence() -> Path:
     trajectories.KINDS.setdefault("still", _still)  # one render process (workers=1): this process's table
     with tempfile.TemporaryDirectory(prefix=f".{STILL}.partial-", dir=cache) as staging:
         make_sequences.write_sequence(STILL, STILL_CONFIG, staging, workers=1, realism=STILL_REALISM)
-        try:
-            os.replace(Path(staging) / STILL, folder)
-        except OSError:  # another session finished the same render first
-            if not (folder / "gt.npz").is_file():
-                raise
+        publish_render(Path(staging) / STILL, folder)
     return folder
 
 
