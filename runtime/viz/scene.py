@@ -91,7 +91,7 @@ class RerunScene:
         self.view_max = view_max
         self.conf_thres = conf_thres
         self._poses: dict[int, np.ndarray] = {}
-        self._full: deque[KeyframeView] = deque()
+        self._full: dict[int, KeyframeView] = {}  # keyframe id -> its view, shown at full density
         self._edges: tuple[tuple[int, int], ...] = ()
         self._path: deque[tuple[np.ndarray, int]] = deque(maxlen=LIVE_PATH_FRAMES)
         self._K: np.ndarray | None = None
@@ -143,19 +143,16 @@ class RerunScene:
 
     def _keyframe(self, view: KeyframeView) -> None:
         """A new keyframe, or new maps of a shown one (its best node changed): full or thinned by age."""
-        known = view.keyframe_id in self._poses
         self._poses[view.keyframe_id] = view.world_T_cam
         self._log_pose(view.keyframe_id)
         self._newest = max(self._newest, view.keyframe_id)
         if view.keyframe_id <= self._newest - self.view_max:
             self._log_points(view, THIN_STEP)
             return
-        self._full = deque(v for v in self._full if v.keyframe_id != view.keyframe_id)
-        self._full.append(view)
+        self._full[view.keyframe_id] = view
         self._log_points(view, FULL_STEP)
-        if not known:
-            while len(self._full) > self.view_max:
-                self._log_points(self._full.popleft(), THIN_STEP)
+        while len(self._full) > self.view_max:  # the oldest by id: keyframes may come again out of order
+            self._log_points(self._full.pop(min(self._full)), THIN_STEP)
         self._log_map()
 
     def _log_points(self, view: KeyframeView, step: int) -> None:
