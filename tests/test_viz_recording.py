@@ -112,7 +112,7 @@ def test_sample_run_as_the_readme_gives_it(tmp_path: Path, monkeypatch, capsys) 
     monkeypatch.chdir(tmp_path)
     assert main(["--tum", str(SAMPLE), "--viz", "save:out/run.rrd"]) == 0
     err = capsys.readouterr().err
-    assert "viz: logged" in err and "-> out/run.rrd" in err
+    assert "viz: logged" in err and "-> out/run.rrd" in err and "did not finish" not in err, err
     rows = check_against_outputs(tmp_path / "out" / "run.rrd", tmp_path / "out")
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["loops_accepted"] > 0 and "/world/loops" in rows

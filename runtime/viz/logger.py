@@ -35,7 +35,8 @@ from vista_edge.errors import ConfigError
 PROGRAM = "vista-edge"
 QUEUE_EVENTS = 64  # beyond this the view is behind: new events are dropped (counted)
 START_TIMEOUT_S = 60.0  # spawning Python and importing rerun on a slow robot
-CLOSE_TIMEOUT_S = 10.0
+CLOSE_TIMEOUT_S = 10.0  # the view may go this long without taking an event before it is ended
+CLOSE_MAX_S = 120.0  # and finish at most this long after the run asked it to
 _STOP = "stop"
 
 
@@ -142,7 +143,11 @@ class VizLogger:
                 return
 
     def close(self, timeout_s: float = CLOSE_TIMEOUT_S) -> VizReport:
-        """Let the view log what is queued and finish the recording (at most `timeout_s`), then end it."""
+        """Let the view log what is queued and finish the recording, then end it.
+
+        It may take as long as it keeps taking events (at idle priority a recorded run's final
+        map can take a while), but not `timeout_s` without taking one, nor `CLOSE_MAX_S` in all.
+        """
         logged: dict[str, int] = {}
         dropped = Counter(self._dropped)
         error = None
@@ -150,17 +155,29 @@ class VizLogger:
             if self._stopped:
                 raise EOFError
             self._queue.put(_STOP, timeout=timeout_s)
-            if self._conn.poll(timeout_s):
+            if self._finished(timeout_s):
                 logged, child_dropped, error = self._conn.recv()
                 dropped.update(child_dropped)
             else:
-                error = f"the view did not finish within {timeout_s:.0f} s"
+                error = "the view did not finish in time"
         except (queue.Full, EOFError, OSError):
             error = f"the view process ended (exit code {self._process.exitcode})"
         self._process.join(timeout_s)
         if self._process.is_alive():
             self._process.kill()
         return VizReport(logged, dict(dropped), error)
+
+    def _finished(self, stall_s: float) -> bool:
+        """Wait for the view's report while it drains the queue; False when it stalls or takes too long."""
+        start = progress = time.monotonic()
+        waiting = self._queue.qsize()
+        while not self._conn.poll(0.2):
+            now = time.monotonic()
+            if self._queue.qsize() < waiting:
+                waiting, progress = self._queue.qsize(), now
+            if now - progress > stall_s or now - start > CLOSE_MAX_S or not self._process.is_alive():
+                return self._conn.poll(0)
+        return True
 
     def _stop_with(self, error: str) -> None:
         self._stopped = True
