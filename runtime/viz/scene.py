@@ -146,12 +146,15 @@ class RerunScene:
         self._poses[view.keyframe_id] = view.world_T_cam
         self._log_pose(view.keyframe_id)
         self._newest = max(self._newest, view.keyframe_id)
-        if view.keyframe_id <= self._newest - self.view_max:
+        oldest_full = self._newest - self.view_max + 1
+        if view.keyframe_id >= oldest_full:
+            self._full[view.keyframe_id] = view
+            self._log_points(view, FULL_STEP)
+        else:
+            self._full.pop(view.keyframe_id, None)  # these maps replace the ones it holds
             self._log_points(view, THIN_STEP)
-            return
-        self._full[view.keyframe_id] = view
-        self._log_points(view, FULL_STEP)
-        while len(self._full) > self.view_max:  # the oldest by id: keyframes may come again out of order
+        # by id, not by arrival: keyframes come again out of order (new maps), some never (dropped)
+        while self._full and (len(self._full) > self.view_max or min(self._full) < oldest_full):
             self._log_points(self._full.pop(min(self._full)), THIN_STEP)
         self._log_map()
 
