@@ -106,9 +106,8 @@ class OnnxFrontend:
 
     def associate(self, view_i: EncodedView, view_j: EncodedView, *, min_pose_conf: float | None = None) -> PairResult:
         """Decoder + pose head for (i, j); point head for both views unless conf_ij < min_pose_conf."""
-        feeds = {"tokens_i": self._tokens(view_i, "view_i"), "tokens_j": self._tokens(view_j, "view_j")}
-        decode = self._decode_bound if self.io_binding else self._decode
-        rot9_ij, t_ij, conf_ij, hidden_ij, rot9_ji, t_ji, conf_ji, hidden_ji = decode(feeds)
+        tokens_i, tokens_j = self._tokens(view_i, "view_i"), self._tokens(view_j, "view_j")
+        rot9_ij, t_ij, conf_ij, hidden_ij, rot9_ji, t_ji, conf_ji, hidden_ji = self.decode(tokens_i, tokens_j)
         poses = {
             "pose_ij": pose_from_outputs(rot9_ij[0], t_ij[0]),
             "conf_ij": float(conf_ij[0]),
@@ -117,10 +116,19 @@ class OnnxFrontend:
         }
         if min_pose_conf is not None and poses["conf_ij"] < min_pose_conf:
             return PairResult(**poses)
-        points = self._points_bound if self.io_binding else self._points
-        pts3d_i, conf_i = points(feeds["tokens_i"], hidden_ij)
-        pts3d_j, conf_j = points(feeds["tokens_j"], hidden_ji)
+        pts3d_i, conf_i = self.points(tokens_i, hidden_ij)
+        pts3d_j, conf_j = self.points(tokens_j, hidden_ji)
         return PairResult(**poses, pts3d_i=pts3d_i, conf_i=conf_i, pts3d_j=pts3d_j, conf_j=conf_j)
+
+    def decode(self, tokens_i: np.ndarray, tokens_j: np.ndarray) -> list[Any]:
+        """The decoder's raw outputs (rot9, t, conf, hidden per stream); with I/O binding the hidden
+        states stay OrtValues on their device for `points`."""
+        feeds = {"tokens_i": tokens_i, "tokens_j": tokens_j}
+        return self._decode_bound(feeds) if self.io_binding else self._decode(feeds)
+
+    def points(self, tokens: np.ndarray, hidden: Any) -> tuple[np.ndarray, np.ndarray]:
+        """The point head on one view's tokens and its decoder hidden state: (pts3d, conf)."""
+        return self._points_bound(tokens, hidden) if self.io_binding else self._points(tokens, hidden)
 
     def _decode(self, feeds: dict[str, np.ndarray]) -> list[Any]:
         return self._sessions[DECODER].run(None, feeds)

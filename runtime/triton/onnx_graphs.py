@@ -25,11 +25,7 @@ class OnnxGraphs:
         return self.frontend.encode(image_u8).tokens
 
     def decode(self, tokens_i: np.ndarray, tokens_j: np.ndarray) -> Sequence[Any]:
-        fe = self.frontend
-        decode = fe._decode_bound if fe.io_binding else fe._decode
-        return decode({"tokens_i": tokens_i, "tokens_j": tokens_j})
+        return self.frontend.decode(tokens_i, tokens_j)
 
     def points(self, tokens: np.ndarray, hidden: Any) -> tuple[np.ndarray, np.ndarray]:
-        fe = self.frontend
-        points = fe._points_bound if fe.io_binding else fe._points
-        return points(tokens, hidden)
+        return self.frontend.points(tokens, hidden)
