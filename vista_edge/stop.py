@@ -117,6 +117,26 @@ class StopSignals:
             self._abandonable = False
 
 
+@contextmanager
+def stops_blocked() -> Iterator[None]:
+    """Hold the stop signals in this thread while a child process starts: it inherits the mask (and
+    `ignore_stops` before unblocking), so a Ctrl-C to the whole process group during its start-up
+    cannot kill it; this process gets the signals once the block ends, none lost."""
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+def ignore_stops() -> None:
+    """A child process's first step: the stop signals and SIGXFSZ ignored (a file-size limit fails a
+    write instead of killing it), then unblocked. The parent decides when the child ends."""
+    for number in (*STOP_SIGNALS, signal.SIGXFSZ):
+        signal.signal(number, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+
+
 _current = StopSignals()
 
 

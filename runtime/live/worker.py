@@ -43,7 +43,7 @@ from runtime.live.keyframes import MapSnapshot
 from runtime.sources.base import Frame
 from vista_edge.errors import KeyframeProcessError, VistaEdgeError
 from vista_edge.phases import HOLD_MAX_S
-from vista_edge.stop import STOP_SIGNALS, Abandoned, stop_signals
+from vista_edge.stop import Abandoned, ignore_stops, stop_signals, stops_blocked
 
 FRAME, STOP, SHORTEN, URGENT, WANT, READY, UPDATE, ERROR, FINISHED, PHASE, GO = (
     "frame",
@@ -179,27 +179,6 @@ class _Inbox:
             raise Abandoned("shorten")
 
 
-def _ignore_stops() -> None:
-    """The child's first step: stop signals and SIGXFSZ ignored, then unblocked (see the module docstring)."""
-    for number in (*STOP_SIGNALS, signal.SIGXFSZ):
-        signal.signal(number, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
-
-
-@contextlib.contextmanager
-def _stops_blocked() -> Iterator[None]:
-    """Block the stop signals in this thread while a child starts: it inherits the mask, this
-    process gets the signals (held pending, none lost) once the block ends."""
-    from multiprocessing import resource_tracker
-
-    resource_tracker.ensure_running()  # started later it would unblock SIGINT/SIGTERM for the spawn
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
-
-
 def _stop_resource_tracker() -> None:
     """End multiprocessing's resource tracker (spawn starts one) with the keyframe process, not
     some moments after this process: no process of the run outlives it."""
@@ -233,7 +212,7 @@ def _fixed_mmap_threshold() -> None:
 
 
 def _child_main(conn: Any, job: KeyframeJob, parent: int) -> None:
-    _ignore_stops()
+    ignore_stops()
     _fixed_mmap_threshold()
     threading.Thread(target=_watch_parent, args=(parent,), name="keyframe-parent", daemon=True).start()
     try:
@@ -272,7 +251,10 @@ class KeyframeProcess:
         self._process = context.Process(
             target=_child_main, args=(child_conn, job, os.getpid()), name="vista-keyframes", daemon=True
         )
-        with _stops_blocked():
+        from multiprocessing import resource_tracker
+
+        resource_tracker.ensure_running()  # started later it would unblock SIGINT/SIGTERM for the spawn
+        with stops_blocked():
             self._process.start()
         child_conn.close()
         self.offered = 0

@@ -14,23 +14,22 @@ blocks every flush after a write error) is ended, never waited for.
 
 from __future__ import annotations
 
-import contextlib
 import multiprocessing
 import os
 import queue
-import signal
 import sys
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from runtime.viz.events import Event
 from runtime.viz.options import VizOptions, VizTarget
-from runtime.viz.process import STOP_SIGNALS, viz_main
+from runtime.viz.process import viz_main
 from vista_edge.errors import ConfigError
+from vista_edge.stop import stops_blocked
 
 PROGRAM = "vista-edge"
 QUEUE_EVENTS = 64  # beyond this the view is behind: new events are dropped (counted)
@@ -104,7 +103,7 @@ class VizLogger:
 
     def start(self) -> None:
         """Spawn the view and wait until its targets are open; ConfigError with the fix when one is not."""
-        with _stops_blocked():
+        with stops_blocked():
             self._process.start()
         if not self._conn.poll(START_TIMEOUT_S):
             self._process.kill()
@@ -202,14 +201,3 @@ def end_viz(logger: VizLogger | None, stopped: Callable[[], bool]) -> None:
         while not stopped():
             time.sleep(0.2)
     print(f"{PROGRAM}: {logger.close().describe(logger.options.targets)}", file=sys.stderr)
-
-
-@contextlib.contextmanager
-def _stops_blocked() -> Iterator[None]:
-    """Stop signals held while the view is spawned: it inherits the mask and ignores them before
-    unblocking (a Ctrl-C reaches the whole process group; the run, not the view, decides when it ends)."""
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)

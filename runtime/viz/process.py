@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import signal
 import socket
 import sys
 from collections import Counter
@@ -17,20 +16,18 @@ from typing import Any
 
 from runtime.viz.options import VizOptions, VizTarget
 from vista_edge.errors import ConfigError
+from vista_edge.stop import ignore_stops
 
 PROGRAM = "vista-edge"
 SERVER_MEMORY = "512MiB"  # what the robot's gRPC server keeps for late viewers (oldest dropped first)
 FLUSH_TIMEOUT_S = 5.0
 NICENESS = 19  # where SCHED_IDLE is missing: the view still yields the CPU to the SLAM
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 PARENT_CHECK_S = 1.0
 
 
 def viz_main(options: VizOptions, conf_thres: float, events: Any, conn: Any, parent: int) -> None:
     """Open the targets, log events until told to stop (or the parent is gone), report, finish."""
-    for number in (*STOP_SIGNALS, signal.SIGXFSZ):  # SIGXFSZ: a file-size limit fails the write instead
-        signal.signal(number, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+    ignore_stops()
     _idle_priority()
     _leave_resource_tracker()
     try:
