@@ -18,19 +18,17 @@ from typing import Protocol
 
 import numpy as np
 
-from runtime.live.anchor import KeyframeAnchor, TrackResult, transform_pose
+from runtime.live.anchor import KeyframeAnchor, transform_pose
 from runtime.live.frames import LocalFrame, Mounting, level_rotation, roll_pitch_from_accel
 from runtime.live.keyframes import MapSnapshot
 from runtime.live.pose_stream import Event, PoseStream
 from runtime.live.scale import MetricScale, range_ratio
-from runtime.live.tracking import FrameTracker
 from runtime.outputs.mavlink import FlightControllerState
+from runtime.tracking.live_tracker import LiveTracker
 from runtime.outputs.sample import PoseSample, PoseSink
 from runtime.sources.base import Frame
-from vista_edge.preprocess import crop_resize, grey
 
 RANGE_MAX_AGE_NS = 500_000_000
-RELOCALISE_EVERY = 3  # frames between ORB relocalisation attempts while lost
 URGENT_OVERLAP = 0.8  # the newest keyframe's share of the view below this: ask for the next keyframe now
 
 
@@ -96,7 +94,7 @@ class LiveLoop:
         fc_state: Callable[[], FlightControllerState] | None = None,
         rangefinder_scale: bool = False,
         pose_log: PoseLog | None = None,
-        tracker: FrameTracker | None = None,
+        tracker: LiveTracker | None = None,
     ) -> None:
         self.worker = worker
         self.sinks = list(sinks)
@@ -105,40 +103,27 @@ class LiveLoop:
         self.fc_state = fc_state
         self.rangefinder_scale = rangefinder_scale
         self.pose_log = pose_log
-        self.tracker = tracker or FrameTracker()
+        self.tracker = tracker or LiveTracker()
         self.stream = PoseStream()
         self.local_frame: LocalFrame | None = None
         self.stats = LoopStats()
         self.levelled_from = "none"
-        self._waiting: list[KeyframeAnchor] = []  # anchors not yet handed over, newest last
         self._loops_merged = 0
-        self._since_loss = 0
 
     def step(self, frame: Frame) -> PoseSample:
         start = time.perf_counter()
         snapshots = self.worker.poll()  # first: a dead keyframe process raises before the frame counts
         self.stats.frames += 1
-        grey_view = grey(crop_resize(frame.rgb))
+        before = self.tracker.alignment.world_T_vo
         events: set[Event] = set()
-        correction = np.eye(4)  # how this frame's snapshots moved the leading keyframe (world, Sim(3))
         for snapshot in snapshots:
-            moved = self._apply(snapshot)
-            closed = snapshot.loops_merged > self._loops_merged  # a merged PGO covered a new loop edge
-            if moved is not None:
-                correction = moved @ correction
-                events.add(Event.LOOP_CLOSURE if closed else Event.POSE_GRAPH)
-            self.stats.loop_closures += int(closed)
-            self._loops_merged = max(self._loops_merged, snapshot.loops_merged)
-        track = self._track(grey_view, frame.timestamp_ns)
+            events |= self._apply(snapshot)
+        track = self.tracker.track(frame.rgb, frame.timestamp_ns)
         reference = None
-        if not track.lost and events:  # the pose this frame would have had before the corrections
-            reference = transform_pose(np.linalg.inv(correction), track.world_T_cam)
-        switched = self._hand_over(grey_view)
-        if switched is not None:
-            if reference is None and not track.lost:
-                reference = track.world_T_cam
-            track = switched
-            events.add(Event.KEYFRAME_SWITCH)
+        after = self.tracker.alignment.world_T_vo
+        if before is not None and after is not None and events and not track.lost:
+            # the pose this frame would have had under the alignment before this frame's keyframes
+            reference = transform_pose(before @ np.linalg.inv(after), track.world_T_cam)
         # a pass needs overlap: ask early, the next keyframe arrives an anchor's latency later
         urgent = track.lost or self.tracker.overlap() < URGENT_OVERLAP
         self.stats.urgent_frames += int(urgent)
@@ -147,19 +132,29 @@ class LiveLoop:
         self.stats.step.add(time.perf_counter() - start)
         return sample
 
-    def _apply(self, snapshot: MapSnapshot) -> np.ndarray | None:
-        """Fold one snapshot in; the Sim(3) correction of the leading keyframe when it moved."""
+    def _apply(self, snapshot: MapSnapshot) -> set[Event]:
+        """Fold one snapshot in; the events that moved the alignment (and so this frame's pose)."""
         self.stats.snapshot_generation = snapshot.generation
         self.stats.keyframes = snapshot.keyframes
         if snapshot.metric_ratio is not None:
             self.metric.add_ratio(snapshot.metric_ratio)
-        correction = self.tracker.update_poses(snapshot.world_T_keyframes)
+        events: set[Event] = set()
+        closed = snapshot.loops_merged > self._loops_merged  # a merged PGO covered a new loop edge
+        self.stats.loop_closures += int(closed)
+        self._loops_merged = max(self._loops_merged, snapshot.loops_merged)
+        if self.tracker.update_poses(snapshot.world_T_keyframes):
+            self.stats.corrections += 1
+            events.add(Event.LOOP_CLOSURE if closed else Event.POSE_GRAPH)
         if snapshot.anchor is not None:
             self.stats.anchors_received += 1
+            aligned = self.tracker.alignment.world_T_vo
             self.tracker.add_anchor(snapshot.anchor)
+            self.stats.anchor_latency.add((time.monotonic_ns() - snapshot.anchor.chosen_ns) * 1e-9)
+            if self.tracker.alignment.world_T_vo is not aligned:
+                self.stats.keyframe_switches += 1
+                events.add(Event.KEYFRAME_SWITCH)
             refused = self.tracker.refused.get(snapshot.anchor.keyframe_id)
             if refused is None:
-                self._waiting.append(snapshot.anchor)
                 self._rangefinder_ratio(snapshot.anchor)
             elif len(self.tracker.refused) == 1:
                 print(
@@ -168,39 +163,7 @@ class LiveLoop:
                     "or wrong model does this (the bundled tiny model has random weights), export your trained one",
                     file=sys.stderr,
                 )
-        if correction is not None:
-            self.stats.corrections += 1
-        return correction
-
-    def _track(self, grey_view: np.ndarray, capture_ns: int) -> TrackResult:
-        """Track; while lost, relocalise every few frames (a waiting keyframe may also bring it back)."""
-        tracker = self.tracker
-        track = tracker.track(grey_view, capture_ns)
-        if track.lost and tracker.anchors:
-            self._since_loss += 1
-            if self._since_loss % RELOCALISE_EVERY == 1:
-                track = tracker.relocalise(grey_view, capture_ns)
-        if not track.lost:
-            self._since_loss = 0
-        return track
-
-    def _hand_over(self, grey_view: np.ndarray) -> TrackResult | None:
-        """Lead with the newest waiting anchor that this frame's tracks were seen in; its re-solved track.
-
-        Also how tracking starts and comes back after a loss.
-        """
-        if not self._waiting:
-            return None
-        for anchor in reversed(self._waiting):
-            switched = self.tracker.hand_over(anchor.keyframe_id, grey_view)
-            if switched is not None:
-                self.stats.keyframe_switches += 1
-                self.stats.anchors_skipped += len(self._waiting) - 1
-                self.stats.anchor_latency.add((time.monotonic_ns() - anchor.chosen_ns) * 1e-9)
-                self._waiting = []
-                return switched
-        self._waiting = [a for a in self._waiting if a.keyframe_id in self.tracker.anchors]
-        return None
+        return events
 
     def _rangefinder_ratio(self, anchor: KeyframeAnchor) -> None:
         if not self.rangefinder_scale or self.fc_state is None:
