@@ -21,7 +21,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
-import scipy.sparse
 
 from runtime.tracking.bundle_information import relative_information
 from runtime.tracking.bundle_problem import (
@@ -101,7 +100,11 @@ def _huber(squared: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True, eq=False)
 class _Layout:
-    """Residual blocks (M observations and Q depth priors, sorted by camera) and their scatter maps, fixed per solve."""
+    """Residual blocks (M observations and Q depth priors) in solver order, and where their sums land.
+
+    Blocks are sorted by camera, free cameras first, so each free camera's blocks and all free
+    blocks together are contiguous slices. Sums over blocks are `np.bincount` on fixed bins.
+    """
 
     cam: np.ndarray  # (N,)
     point: np.ndarray  # (N,)
@@ -112,17 +115,17 @@ class _Layout:
     scale: np.ndarray  # (N,): 1/σ of each block
     k: np.ndarray  # (N,): whitened Huber threshold (inf: plain)
     free: np.ndarray  # (F,) free camera indices
-    free_slices: tuple[tuple[int, int], ...]  # each free camera's contiguous blocks
-    point_sum: scipy.sparse.csr_matrix  # (P, N)
-    pair_sum: scipy.sparse.csr_matrix  # (U, N): blocks of each (free camera, point) pair
-    pair_flat: np.ndarray  # (U, 18): where each pair's 6x3 block lands in the flat (F*6, P*3) H_cp
+    free_slices: tuple[tuple[int, int], ...]  # each free camera's blocks
+    free_blocks: int  # blocks [0, free_blocks) belong to free cameras
+    point_bins: np.ndarray  # (12 * N,): row r of block n adds to bin r * P + point
+    pair_bins: np.ndarray  # (18 * free_blocks,): entry (i, j) of a block's 6x3 H_cp in the flat (P*3, F*6) H_pc
 
 
 def _layout(problem: BundleProblem, params: BundleParams) -> _Layout:
     prior = problem.depth_prior or DepthPrior(np.zeros(0, int), np.zeros(0, int), np.zeros(0), np.zeros(0))
-    m, q, n_points = len(problem.cam_index), len(prior.cam_index), problem.num_points
+    m, q, n_points, n_cams = len(problem.cam_index), len(prior.cam_index), problem.num_points, problem.num_cameras
     cam = np.concatenate([problem.cam_index, prior.cam_index])
-    order = np.argsort(cam, kind="stable")
+    order = np.argsort(np.where(problem.fixed[cam], n_cams + cam, cam), kind="stable")
     rank = np.empty_like(order)
     rank[order] = np.arange(m + q)
     cam, point = cam[order], np.concatenate([problem.point_index, prior.point_index])[order]
@@ -133,15 +136,13 @@ def _layout(problem: BundleProblem, params: BundleParams) -> _Layout:
     k_obs = np.inf if params.huber_px is None else params.huber_px / params.pixel_sigma_px
     k_prior = np.inf if params.depth_huber_sigma is None else params.depth_huber_sigma
     free = np.flatnonzero(~problem.fixed)
-    bounds = np.searchsorted(cam, free), np.searchsorted(cam, free, side="right")
-    slot_of = np.full(problem.num_cameras, -1)
+    free_blocks = int(np.count_nonzero(~problem.fixed[cam]))
+    lo, hi = np.searchsorted(cam[:free_blocks], free), np.searchsorted(cam[:free_blocks], free, side="right")
+    slot_of = np.full(n_cams, -1)
     slot_of[free] = np.arange(len(free))
-    blocks = np.arange(m + q)
-    on_free = slot_of[cam] >= 0
-    pair_key, pair_row = np.unique(slot_of[cam[on_free]] * n_points + point[on_free], return_inverse=True)
-    slot, pair_point = pair_key // max(n_points, 1), pair_key % max(n_points, 1)
-    row, col = np.arange(6)[:, None], np.arange(3)[None, :]
-    flat = ((6 * slot[:, None, None] + row) * n_points + pair_point[:, None, None]) * 3 + col
+    i, j = np.divmod(np.arange(18), 3)  # the row-major order of `_outer`'s 6x3 rows
+    fp, fs = point[:free_blocks], slot_of[cam[:free_blocks]]
+    pair_bins = (3 * fp[None] + j[:, None]) * (6 * len(free)) + 6 * fs[None] + i[:, None]
     return _Layout(
         cam=cam,
         point=point,
@@ -152,15 +153,11 @@ def _layout(problem: BundleProblem, params: BundleParams) -> _Layout:
         scale=scale,
         k=np.where(is_obs, k_obs, k_prior),
         free=free,
-        free_slices=tuple(zip(bounds[0].tolist(), bounds[1].tolist(), strict=True)),
-        point_sum=_indicator(point, blocks, (n_points, m + q)),
-        pair_sum=_indicator(pair_row.ravel(), blocks[on_free], (len(pair_key), m + q)),
-        pair_flat=flat.reshape(-1, 18),
+        free_slices=tuple(zip(lo.tolist(), hi.tolist(), strict=True)),
+        free_blocks=free_blocks,
+        point_bins=(np.arange(12)[:, None] * n_points + point[None]).ravel(),
+        pair_bins=pair_bins.ravel(),
     )
-
-
-def _indicator(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]) -> scipy.sparse.csr_matrix:
-    return scipy.sparse.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=shape)
 
 
 def _residuals(layout: _Layout, poses: np.ndarray, points_T: np.ndarray, K: np.ndarray, min_depth: float):
@@ -186,10 +183,11 @@ class _Linear:
     """The IRLS normal equations at one state, split for the Schur complement (free cameras only)."""
 
     cost: float
+    residuals: np.ndarray  # (2, N) whitened, before the IRLS weights
     valid: np.ndarray  # (N,)
     H_cc: np.ndarray  # (F, 6, 6)
     H_pp: np.ndarray  # (P, 3, 3)
-    H_cp: np.ndarray  # (F*6, P*3) dense: a window's cameras see most of its points
+    H_pc: np.ndarray  # (P*3, F*6) dense, point-major: a window's cameras see most of its points
     g_c: np.ndarray  # (F*6,)
     g_p: np.ndarray  # (P, 3)
 
@@ -201,8 +199,11 @@ def _outer(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out.reshape(-1, a.shape[-1])
 
 
-def _linearise(layout: _Layout, poses: np.ndarray, points_T: np.ndarray, K: np.ndarray, min_depth: float) -> _Linear:
-    r, p_cam, R, valid = _residuals(layout, poses, points_T, K, min_depth)
+def _linearise(
+    layout: _Layout, poses: np.ndarray, points_T: np.ndarray, K: np.ndarray, min_depth: float, evaluated=None
+) -> _Linear:
+    """The normal equations at (poses, points_T); `evaluated`: that state's `_residuals`, when already known."""
+    r, p_cam, R, valid = evaluated or _residuals(layout, poses, points_T, K, min_depth)
     rho, w = _huber(r[0] ** 2 + r[1] ** 2, layout.k)
     J = pixel_jacobians(np.where(valid, p_cam, 1.0), R, K)
     # Depth prior: d z / d p_cam = e3, so d z / d (rho, phi) = (0, 0, 1, y, -x, 0) and d z / d p_world = R[2].
@@ -211,23 +212,26 @@ def _linearise(layout: _Layout, poses: np.ndarray, points_T: np.ndarray, K: np.n
     J[0, 2, q], J[0, 3, q], J[0, 4, q], J[0, 6:, q] = 1.0, p_cam[1, q], -p_cam[0, q], R[2][:, q].T
     root_w = np.sqrt(np.where(valid, w, 0.0))
     J *= root_w * layout.scale
-    r = r * root_w
+    r_w = r * root_w
     n_free, n_points = len(layout.free), len(points_T[0])
     H_cc, g_c = np.empty((n_free, 6, 6)), np.empty((n_free, 6))
     for f, (lo, hi) in enumerate(layout.free_slices):  # a few cameras; each sum is one matrix product
         A0, A1 = J[0, :6, lo:hi], J[1, :6, lo:hi]
         H_cc[f] = A0 @ A0.T + A1 @ A1.T
-        g_c[f] = A0 @ r[0, lo:hi] + A1 @ r[1, lo:hi]
-    g_p = J[0, 6:] * r[0] + J[1, 6:] * r[1]
-    pts = layout.point_sum @ np.concatenate([_outer(J[:, 6:], J[:, 6:]), g_p]).T
-    H_cp = np.zeros(n_free * 6 * n_points * 3)
-    H_cp[layout.pair_flat] = layout.pair_sum @ _outer(J[:, :6], J[:, 6:]).T
+        g_c[f] = A0 @ r_w[0, lo:hi] + A1 @ r_w[1, lo:hi]
+    g_p = J[0, 6:] * r_w[0] + J[1, 6:] * r_w[1]
+    per_point = np.concatenate([_outer(J[:, 6:], J[:, 6:]), g_p]).ravel()
+    pts = np.bincount(layout.point_bins, per_point, minlength=12 * n_points).reshape(12, n_points).T
+    nf = layout.free_blocks
+    pairs = _outer(J[:, :6, :nf], J[:, 6:, :nf]).ravel()
+    H_pc = np.bincount(layout.pair_bins, pairs, minlength=n_points * 3 * n_free * 6)
     return _Linear(
         cost=0.5 * float(rho[valid].sum()),
+        residuals=r,
         valid=valid,
         H_cc=H_cc,
-        H_pp=pts[:, :9].reshape(n_points, 3, 3),
-        H_cp=H_cp.reshape(n_free * 6, n_points * 3),
+        H_pp=np.ascontiguousarray(pts[:, :9]).reshape(n_points, 3, 3),
+        H_pc=H_pc.reshape(n_points * 3, n_free * 6),
         g_c=g_c.ravel(),
         g_p=np.ascontiguousarray(pts[:, 9:]),
     )
@@ -257,11 +261,13 @@ def _block_diag(blocks: np.ndarray) -> np.ndarray:
 
 
 def _reduced(lin: _Linear, H_pp_inverse: np.ndarray, H_cc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """S = H_cc - H_cp H_pp⁻¹ H_pc and Y = H_cp H_pp⁻¹ (F*6, P*3), with the points' blocks inverted as given."""
+    """S = H_cc - H_cp H_pp⁻¹ H_pc and Y = H_pp⁻¹ H_pc (P*3, F*6), with the points' blocks inverted as given.
+
+    Point-major H_pc makes Y one batched 3x3 product and S one matrix product, with no copies.
+    """
     n_points = len(H_pp_inverse)
-    B = lin.H_cp.reshape(-1, n_points, 3).transpose(1, 0, 2)  # (P, F*6, 3): one small product per point
-    Y = np.matmul(B, H_pp_inverse).transpose(1, 0, 2).reshape(lin.H_cp.shape)
-    return _block_diag(H_cc) - Y @ lin.H_cp.T, Y
+    Y = np.matmul(H_pp_inverse, lin.H_pc.reshape(n_points, 3, -1)).reshape(lin.H_pc.shape)
+    return _block_diag(H_cc) - lin.H_pc.T @ Y, Y
 
 
 def _solve(lin: _Linear, damping: float) -> tuple[np.ndarray, np.ndarray, float] | None:
@@ -279,10 +285,10 @@ def _solve(lin: _Linear, damping: float) -> tuple[np.ndarray, np.ndarray, float]
     d_c = np.zeros(0)
     if len(S):  # no free camera: a structure-only refinement
         try:
-            d_c = -scipy.linalg.cho_solve(scipy.linalg.cho_factor(S), lin.g_c - Y @ lin.g_p.ravel())
+            d_c = -scipy.linalg.cho_solve(scipy.linalg.cho_factor(S), lin.g_c - Y.T @ lin.g_p.ravel())
         except scipy.linalg.LinAlgError:
             return None
-    d_p = -np.einsum("pij,pj->pi", H_pp_inverse, lin.g_p + (lin.H_cp.T @ d_c).reshape(-1, 3))
+    d_p = -np.einsum("pij,pj->pi", H_pp_inverse, lin.g_p + (lin.H_pc @ d_c).reshape(-1, 3))
     linear = float(lin.g_c @ d_c + np.sum(lin.g_p * d_p))
     damped = float(D_c.ravel() @ d_c**2 + np.sum(D_p * d_p**2))
     return d_c.reshape(-1, 6), d_p, 0.5 * (damping * damped - linear)
@@ -292,7 +298,8 @@ def _camera_information(lin: _Linear, layout: _Layout, num_cameras: int) -> np.n
     """The undamped Schur complement, a point's unobserved directions dropped (pseudo-inverse)."""
     inverse, conditioning = _inverse3(lin.H_pp)
     weak = ~(conditioning >= _PINV_RCOND)  # NaN: an unobserved point (zero block)
-    inverse[weak] = np.linalg.pinv(lin.H_pp[weak], rcond=_PINV_RCOND, hermitian=True)
+    if weak.any():
+        inverse[weak] = np.linalg.pinv(lin.H_pp[weak], rcond=_PINV_RCOND, hermitian=True)
     S, _ = _reduced(lin, inverse, lin.H_cc)
     index = (6 * layout.free[:, None] + np.arange(6)).ravel()
     out = np.zeros((6 * num_cameras, 6 * num_cameras))
@@ -320,15 +327,15 @@ def bundle_adjust(problem: BundleProblem, params: BundleParams = DEFAULT_PARAMS)
             new_poses = poses.copy()
             new_poses[layout.free] = retract(poses[layout.free], d_c)
             new_points = points + d_p.T
-            r, _, _, valid = _residuals(layout, new_poses, new_points, K, min_depth)
-            if not np.any(lin.valid & ~valid):
-                new_cost = _cost(layout, r, lin.valid)
+            evaluated = _residuals(layout, new_poses, new_points, K, min_depth)
+            if not np.any(lin.valid & ~evaluated[3]):
+                new_cost = _cost(layout, evaluated[0], lin.valid)
                 gain = (lin.cost - new_cost) / predicted
         if gain > params.min_gain_ratio:
             accepted += 1
             converged = lin.cost - new_cost <= params.function_tolerance * lin.cost
             poses, points = new_poses, new_points
-            lin = _linearise(layout, poses, points, K, min_depth)
+            lin = _linearise(layout, poses, points, K, min_depth, evaluated)
             damping *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
             nu = 2.0
             stop = "converged" if converged else stop
@@ -336,8 +343,7 @@ def bundle_adjust(problem: BundleProblem, params: BundleParams = DEFAULT_PARAMS)
             damping *= nu
             nu *= 2.0
             stop = "damping_limit" if damping > params.damping_max else stop
-    r, _, _, _ = _residuals(layout, poses, points, K, min_depth)
-    rows = layout.obs_rows
+    r, rows = lin.residuals, layout.obs_rows
     valid_obs = lin.valid[rows]
     residual_px = np.where(valid_obs, np.hypot(r[0, rows], r[1, rows]) * params.pixel_sigma_px, np.inf)
     return BundleResult(
