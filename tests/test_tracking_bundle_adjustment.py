@@ -132,6 +132,16 @@ def test_cost_never_increases(seed: int) -> None:
     assert np.all(np.isfinite(result.cam_T_world)) and np.all(np.isfinite(result.points))
 
 
+def test_a_window_at_its_minimum_stops_at_once_and_stays_put() -> None:
+    rng = np.random.default_rng(12)
+    scene = make_scene(rng, cams=4, points=80)
+    result = bundle_adjust(problem_for(scene, scene.poses, scene.points, scene.clean, two_fixed(4)))
+    assert result.stop_reason == "converged" and result.iterations == 1 and result.accepted_steps == 0
+    np.testing.assert_array_equal(result.cam_T_world, scene.poses)
+    np.testing.assert_array_equal(result.points, scene.points)
+    assert result.cost_final == result.cost_initial < 1e-12
+
+
 # --- gauge -------------------------------------------------------------------------------------------------
 
 
@@ -310,6 +320,31 @@ def test_assembled_gradient_matches_the_numerical_gradient_of_the_cost() -> None
             numeric_p[j, i] = (cost(poses, plus) - cost(poses, minus)) / (2 * h)
     np.testing.assert_allclose(lin.g_c.reshape(3, 6), numeric_c, rtol=1e-5, atol=1e-4)
     np.testing.assert_allclose(lin.g_p, numeric_p, rtol=1e-5, atol=1e-4)
+
+
+def test_schur_step_equals_the_dense_normal_equations_solve() -> None:
+    """The reduced camera system and the point back-substitution give the full system's step."""
+    rng = np.random.default_rng(13)
+    scene = make_scene(rng, cams=4, points=40)
+    fixed = np.array([True, False, False, True])
+    poses, points = perturbed(scene, rng, fixed)
+    prior = DepthPrior(np.array([1, 2]), np.array([0, 1]), np.array([4.0, 4.2]), np.array([0.1, 0.2]))
+    problem = problem_for(scene, poses, points, scene.clean + rng.standard_normal(scene.clean.shape), fixed, prior)
+    layout = ba._layout(problem, BundleParams())
+    lin = ba._linearise(layout, poses, points.T.copy(), K, 1e-6)
+    damping = 0.3
+    d_c, d_p, predicted = ba._solve(lin, damping)
+    n_c = len(lin.g_c)
+    H = np.zeros((n_c + lin.g_p.size,) * 2)
+    H[:n_c, :n_c] = ba._block_diag(lin.H_cc)
+    H[:n_c, n_c:], H[n_c:, :n_c] = lin.H_pc.T, lin.H_pc
+    for j, block in enumerate(lin.H_pp):
+        H[n_c + 3 * j : n_c + 3 * j + 3, n_c + 3 * j : n_c + 3 * j + 3] = block
+    D = np.clip(np.diag(H), 1e-6, 1e32)
+    g = np.concatenate([lin.g_c, lin.g_p.ravel()])
+    step = np.linalg.solve(H + damping * np.diag(D), -g)
+    np.testing.assert_allclose(np.concatenate([d_c.ravel(), d_p.ravel()]), step, rtol=1e-7, atol=1e-9)
+    assert predicted == pytest.approx(-(g @ step) - 0.5 * step @ H @ step, rel=1e-7)
 
 
 # --- information -------------------------------------------------------------------------------------------

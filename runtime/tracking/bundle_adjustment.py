@@ -205,7 +205,7 @@ def _linearise(
     """The normal equations at (poses, points_T); `evaluated`: that state's `_residuals`, when already known."""
     r, p_cam, R, valid = evaluated or _residuals(layout, poses, points_T, K, min_depth)
     rho, w = _huber(r[0] ** 2 + r[1] ** 2, layout.k)
-    J = pixel_jacobians(np.where(valid, p_cam, 1.0), R, K)
+    J = pixel_jacobians(np.where(p_cam[2] > min_depth, p_cam, 1.0), R, K)  # prior rows are overwritten below
     # Depth prior: d z / d p_cam = e3, so d z / d (rho, phi) = (0, 0, 1, y, -x, 0) and d z / d p_world = R[2].
     q = layout.prior_rows
     J[:, :, q] = 0.0
@@ -307,6 +307,21 @@ def _camera_information(lin: _Linear, layout: _Layout, num_cameras: int) -> np.n
     return out
 
 
+def _trial(
+    layout: _Layout, lin: _Linear, poses: np.ndarray, points_T: np.ndarray, step, K: np.ndarray, min_depth: float
+):
+    """(gain ratio, poses, points, residuals, cost) after `step`; None if it pushes a counted observation behind."""
+    d_c, d_p, predicted = step
+    new_poses = poses.copy()
+    new_poses[layout.free] = retract(poses[layout.free], d_c)
+    new_points = points_T + d_p.T
+    evaluated = _residuals(layout, new_poses, new_points, K, min_depth)
+    if np.any(lin.valid & ~evaluated[3]):
+        return None
+    new_cost = _cost(layout, evaluated[0], lin.valid)
+    return (lin.cost - new_cost) / predicted, new_poses, new_points, evaluated, new_cost
+
+
 def bundle_adjust(problem: BundleProblem, params: BundleParams = DEFAULT_PARAMS) -> BundleResult:
     """Refine the free poses and all points of `problem` (see the module docstring for the method)."""
     layout = _layout(problem, params)
@@ -321,20 +336,14 @@ def bundle_adjust(problem: BundleProblem, params: BundleParams = DEFAULT_PARAMS)
     while stop == "iterations" and iterations < params.iterations:
         iterations += 1
         step = _solve(lin, damping)
-        gain = -np.inf
-        if step is not None and step[2] > 0:
-            d_c, d_p, predicted = step
-            new_poses = poses.copy()
-            new_poses[layout.free] = retract(poses[layout.free], d_c)
-            new_points = points + d_p.T
-            evaluated = _residuals(layout, new_poses, new_points, K, min_depth)
-            if not np.any(lin.valid & ~evaluated[3]):
-                new_cost = _cost(layout, evaluated[0], lin.valid)
-                gain = (lin.cost - new_cost) / predicted
-        if gain > params.min_gain_ratio:
+        if step is not None and step[2] <= params.function_tolerance * lin.cost:
+            stop = "converged"  # the model itself promises no real decrease: a minimum
+            break
+        trial = None if step is None else _trial(layout, lin, poses, points, step, K, min_depth)
+        if trial is not None and trial[0] > params.min_gain_ratio:
+            gain, poses, points, evaluated, new_cost = trial
             accepted += 1
             converged = lin.cost - new_cost <= params.function_tolerance * lin.cost
-            poses, points = new_poses, new_points
             lin = _linearise(layout, poses, points, K, min_depth, evaluated)
             damping *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
             nu = 2.0

@@ -176,17 +176,17 @@ class BundleResult:
     `camera_information` (6C, 6C): the Schur-reduced camera Hessian Σ JᵀWJ (points marginalised, IRLS
     weights frozen) at the solution, block [6a:6a+6, 6b:6b+6] for cameras a, b in tangent order
     (rho, phi) of the left perturbation; rows and columns of fixed poses are zero. Its units are those
-    of the whitened cost: 1/(pose units)² for rho, 1/rad² for phi.
+    of the whitened cost: 1/(pose units)² for rho, 1/rad² for phi, with pixels of std `pixel_sigma_px`.
     """
 
     cam_T_world: np.ndarray  # (C, 4, 4), fixed poses bit-identical to the input
     points: np.ndarray  # (P, 3)
     residual_px: np.ndarray  # (M,) final reprojection error norm, pixels; inf where behind_camera
     behind_camera: np.ndarray  # (M,) bool: excluded at the solution (z <= min_depth)
-    cost_initial: float
+    cost_initial: float  # the robust cost (see `bundle_adjustment`) at the input, counted observations only
     cost_final: float
-    iterations: int
+    iterations: int  # LM iterations run: accepted and rejected steps
     accepted_steps: int
     stop_reason: str  # "converged" | "iterations" | "damping_limit" | "no_residuals"
-    camera_information: np.ndarray
+    camera_information: np.ndarray  # (6C, 6C)
     fixed: np.ndarray  # (C,) bool, as given
