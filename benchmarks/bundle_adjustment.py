@@ -4,10 +4,11 @@ A tracker window: 7 keyframes stepping sideways and forward with a little yaw, 4
 each stay in view for ~5 consecutive keyframes (~2000 observations), 0.5 px noise, 5 % gross
 outliers, free poses perturbed by ~1 cm / 0.6 deg and points by ~2 %. The two oldest poses are
 fixed (gauge and scale). Each solve runs `--iterations` LM iterations (convergence test off, the
-worst case) plus the final information matrix. Printed: ms per solve, median and p99 over
-`--repeats`, both wall clock and this process's CPU time (the machine is shared: CPU time is what
-one core spends), and as a baseline measured in the same run, one step solved on the dense
-(6F + 3P) normal equations without the Schur complement.
+worst case) plus the final information matrix; a second row runs the defaults, which stop once
+converged. Printed: ms per solve, median and p99 over `--repeats`, both wall clock and this
+process's CPU time (the machine is shared: CPU time is what one core spends, though a loaded
+machine inflates it too), and as a baseline measured in the same run, one step solved on the
+dense (6F + 3P) normal equations without the Schur complement.
 
 Usage: .venv/bin/python benchmarks/bundle_adjustment.py [--repeats 200] [--iterations 6] [--keyframe-every 5]
 """
@@ -98,20 +99,28 @@ def main() -> None:
         f"{len(p.cam_index)} observations, {args.iterations} LM iterations per solve"
     )
     bundle_adjust(problems[0], params)  # warm caches and imports
-    wall, cpu, rms = [], [], []
-    for i in range(args.repeats):
-        problem = problems[i % len(problems)]
-        w0, c0 = time.perf_counter(), time.process_time()
-        result = bundle_adjust(problem, params)
-        cpu.append(1e3 * (time.process_time() - c0))
-        wall.append(1e3 * (time.perf_counter() - w0))
-        inlier = result.residual_px < 3.0
-        rms.append(float(np.sqrt(np.mean(result.residual_px[inlier] ** 2))))
+    rows = {}
+    forced = f"{args.iterations} iterations, forced"
+    for name, run_params in [(forced, params), ("defaults, early stop", BundleParams())]:
+        cpu, wall, rms, iterations = [], [], [], []
+        for i in range(args.repeats):
+            problem = problems[i % len(problems)]
+            w0, c0 = time.perf_counter(), time.process_time()
+            result = bundle_adjust(problem, run_params)
+            cpu.append(1e3 * (time.process_time() - c0))
+            wall.append(1e3 * (time.perf_counter() - w0))
+            iterations.append(result.iterations)
+            inlier = result.residual_px < 3.0
+            rms.append(float(np.sqrt(np.mean(result.residual_px[inlier] ** 2))))
+        rows[name] = cpu
+        print(
+            f"{name}: CPU ms median {np.median(cpu):.2f} p99 {np.percentile(cpu, 99):.2f} | "
+            f"wall ms median {np.median(wall):.2f} p99 {np.percentile(wall, 99):.2f} | "
+            f"iterations {np.median(iterations):.0f} | inlier RMS {np.median(rms):.2f} px"
+        )
+    cpu = rows[forced]
     dense = float(np.median([dense_step_ms(problems[i % len(problems)], params) for i in range(5)]))
     per_iteration = np.median(cpu) / (args.iterations + 1)  # each iteration plus the final linearisation
-    print(f"solve CPU  ms: median {np.median(cpu):.2f}  p99 {np.percentile(cpu, 99):.2f}")
-    print(f"solve wall ms: median {np.median(wall):.2f}  p99 {np.percentile(wall, 99):.2f}")
-    print(f"inlier reprojection RMS after the solve: {np.median(rms):.2f} px (0.5 px noise per axis)")
     print(
         f"amortised over a keyframe every {args.keyframe_every} frames: "
         f"{np.median(cpu) / args.keyframe_every:.2f} ms CPU per frame of a {FRAME_BUDGET_MS} ms budget"

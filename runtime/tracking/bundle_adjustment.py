@@ -82,9 +82,10 @@ def pixel_jacobians(p_cam: np.ndarray, R: np.ndarray, K: np.ndarray) -> np.ndarr
     """
     x, y, z = p_cam
     inv_z = 1.0 / z
+    x_z, y_z = x * inv_z, y * inv_z
     J = np.empty((2, 9, len(z)))
-    J[0, 0], J[0, 1], J[0, 2] = K[0, 0] * inv_z, K[0, 1] * inv_z, -(K[0, 0] * x + K[0, 1] * y) * inv_z**2
-    J[1, 0], J[1, 1], J[1, 2] = 0.0, K[1, 1] * inv_z, -K[1, 1] * y * inv_z**2
+    J[0, 0], J[0, 1], J[0, 2] = K[0, 0] * inv_z, K[0, 1] * inv_z, -(K[0, 0] * x_z + K[0, 1] * y_z) * inv_z
+    J[1, 0], J[1, 1], J[1, 2] = 0.0, K[1, 1] * inv_z, -K[1, 1] * y_z * inv_z
     a = J[:, :3]
     J[:, 3], J[:, 4], J[:, 5] = y * a[:, 2] - z * a[:, 1], z * a[:, 0] - x * a[:, 2], x * a[:, 1] - y * a[:, 0]
     J[:, 6:] = a[:, 0, None] * R[0] + a[:, 1, None] * R[1] + a[:, 2, None] * R[2]
@@ -164,12 +165,18 @@ def _residuals(layout: _Layout, poses: np.ndarray, points_T: np.ndarray, K: np.n
     """Whitened residuals (2, N), p_cam (3, N), rotations (3, 3, N) and the counted mask (N,) at one state."""
     p_cam, R = camera_points(poses, points_T, layout.cam, layout.point)
     x, y, z = p_cam
-    valid = ~layout.is_obs | (z > min_depth)
-    safe_z = np.where(z > min_depth, z, 1.0)
-    u = np.where(layout.is_obs, (K[0, 0] * x + K[0, 1] * y) / safe_z + K[0, 2], z)
-    v = np.where(layout.is_obs, K[1, 1] * y / safe_z + K[1, 2], 0.0)
-    r = np.stack([u, v]) * layout.scale - layout.target
-    r[:, ~valid] = 0.0
+    in_front = z > min_depth
+    inv_z = 1.0 / np.where(in_front, z, 1.0)
+    r = np.empty((2, len(z)))
+    r[0] = (K[0, 0] * x + K[0, 1] * y) * inv_z + K[0, 2]
+    r[1] = K[1, 1] * y * inv_z + K[1, 2]
+    q = layout.prior_rows
+    r[0, q], r[1, q] = z[q], 0.0
+    r *= layout.scale
+    r -= layout.target
+    valid = in_front
+    valid[q] = True
+    r *= valid
     return r, p_cam, R, valid
 
 
@@ -330,13 +337,14 @@ def bundle_adjust(problem: BundleProblem, params: BundleParams = DEFAULT_PARAMS)
     lin = _linearise(layout, poses, points, K, min_depth)
     cost_initial, damping, nu = lin.cost, params.damping_initial, 2.0
     iterations = accepted = 0
+    rounding = np.finfo(float).eps * len(layout.cam)  # a cost decrease below this is float noise
     stop = "iterations"
     if not lin.valid.any():
         stop = "no_residuals"
     while stop == "iterations" and iterations < params.iterations:
         iterations += 1
         step = _solve(lin, damping)
-        if step is not None and step[2] <= params.function_tolerance * lin.cost:
+        if step is not None and step[2] <= params.function_tolerance * lin.cost + rounding:
             stop = "converged"  # the model itself promises no real decrease: a minimum
             break
         trial = None if step is None else _trial(layout, lin, poses, points, step, K, min_depth)
