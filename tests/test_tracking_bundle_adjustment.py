@@ -210,6 +210,27 @@ def test_scale_free_window_has_a_null_direction_and_relative_information_says_so
     assert v @ information[np.ix_(free, free)] @ v / (v @ v) > 1e-4 * np.linalg.eigvalsh(information)[-1]
 
 
+def test_rotation_only_window_stays_finite_and_says_it_has_no_baseline() -> None:
+    """A drone yawing on the spot: depths are unobservable, rotations still refine, the information is singular."""
+    rng = np.random.default_rng(14)
+    poses = np.tile(np.eye(4), (5, 1, 1))
+    poses[:, :3, :3] = so3.exp(np.outer(0.05 * np.arange(5), [0.0, 1.0, 0.0]))
+    world = np.concatenate([rng.uniform(-2, 2, (100, 2)), rng.uniform(4, 8, (100, 1))], 1)
+    cam, point = (a.ravel() for a in np.meshgrid(np.arange(5), np.arange(100), indexing="ij"))
+    p_cam, _ = camera_points(poses, world.T, cam, point)
+    uv = np.stack([K[0, 0] * p_cam[0] / p_cam[2] + K[0, 2], K[1, 1] * p_cam[1] / p_cam[2] + K[1, 2]], 1)
+    uv += 0.5 * rng.standard_normal(uv.shape)
+    fixed = np.array([True, True, False, False, False])
+    start = poses.copy()
+    start[2:] = retract(poses[2:], 0.01 * rng.standard_normal((3, 6)))
+    problem = BundleProblem(start, world * (1 + 0.05 * rng.standard_normal((100, 1))), cam, point, uv, K, fixed)
+    result = bundle_adjust(problem)
+    assert np.all(np.isfinite(result.cam_T_world)) and np.all(np.isfinite(result.camera_information))
+    assert pose_errors(result.cam_T_world, poses)[1] < pose_errors(start, poses)[1] / 3
+    with pytest.raises(BundleInputError, match="no baseline"):
+        relative_information(result, 1, 2)
+
+
 # --- robust kernel -------------------------------------------------------------------------------------------
 
 

@@ -1,8 +1,9 @@
 """The information of a relative pose b_T_a from a bundle adjustment, for an odometry edge in the pose graph.
 
 Tangents follow `bundle_adjustment`: (rho, phi), translation first, as a LEFT perturbation,
-T_true = Exp(ε) · T. A window must have a fixed gauge (two poses, or one plus depth priors);
-with a free scale the marginal is singular and `relative_information` says so.
+T_true = Exp(ε) · T. A window must have a fixed gauge (two poses, or one plus depth priors) and
+a baseline; with a free scale, or a rotation-only window, the information is singular and
+`relative_information` says so.
 """
 
 from __future__ import annotations
@@ -55,7 +56,8 @@ def relative_information(result: BundleResult, a: int, b: int) -> np.ndarray:
     eigen = np.linalg.eigvalsh(info)
     if not eigen[0] > _GAUGE_RCOND * eigen[-1]:
         raise BundleInputError(
-            "the window's camera information is singular (free gauge or scale): fix two poses or give depth priors"
+            "the window's camera information is singular (a free gauge or scale, or no baseline):"
+            " fix two poses apart or give depth priors"
         )
     slot = {int(c): i for i, c in enumerate(free)}
     block = [np.arange(6 * slot[c], 6 * slot[c] + 6) for c in (a, b) if c in slot]
