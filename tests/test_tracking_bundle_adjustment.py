@@ -68,7 +68,7 @@ def make_scene(rng: np.random.Generator, cams: int = 6, points: int = 300, arc: 
 
 
 def perturbed(scene: Scene, rng: np.random.Generator, fixed: np.ndarray, pose_sigma=0.05, point_sigma=0.05):
-    """Initial guesses: free poses moved by (rho, phi) ~ N(0, pose_sigma [m, rad/2]), points by point_sigma."""
+    """Initial guesses: free poses moved by rho ~ N(0, pose_sigma), phi ~ N(0, pose_sigma / 2) rad; points too."""
     delta = np.concatenate(
         [pose_sigma * rng.standard_normal((len(fixed), 3)), pose_sigma / 2 * rng.standard_normal((len(fixed), 3))], 1
     )
