@@ -38,6 +38,13 @@ FLIGHTS = {  # name: (base sequence, frames (re-timed path), what); None = the s
     "loop2_x0.5": ("loop2", 1200, "room loop at 0.5x"),
     "loop2_x1.5": ("loop2", 400, "room loop at 1.5x"),
     "dolly": ("dolly", None, "slow dolly forward and back, ~0.3 m/s"),
+    "orbit": ("orbit", None, "orbit around an object, 1.15 laps in 15 s"),
+    "pans": ("pans", None, "standing still, large pans and tilts (> 1 full turn)"),
+}
+RENDERED = {  # flights of the scenes tool's kinds that its own list does not name
+    "dolly": {"scene": "A", "kind": "forward_back", "n_frames": 450, "seed": 21, "traj": {}},
+    "orbit": {"scene": "A", "kind": "orbit", "n_frames": 450, "seed": 31, "traj": {}},
+    "pans": {"scene": "A", "kind": "rotation_heavy", "n_frames": 450, "seed": 41, "traj": {}},
 }
 
 
@@ -55,8 +62,7 @@ def flight_sequence(name: str) -> Path:
     sys.path.insert(0, str(SCENES_TOOL))
     import make_sequences
 
-    sequences = dict(make_sequences.SEQUENCES)
-    sequences["dolly"] = {"scene": "A", "kind": "forward_back", "n_frames": 450, "seed": 21, "traj": {}}
+    sequences = {**make_sequences.SEQUENCES, **RENDERED}
     sequences[name] = sequences[base]
     options = argparse.Namespace(
         out=str(scenes_cache()), only=[name], width=320, frames=frames, first=None, workers=2, npz=False
@@ -168,7 +174,7 @@ def main() -> None:
         "int8": measure_cost(args.full_int8, "full-size int8 (measured)") if args.full_int8 else FULL_INT8,
     }
     wanted = set(args.only.split(",")) if args.only else set(costs)
-    flights = args.flights.split(",") if args.flights else ["loop2_x0.5", "loop2_x1.5", "dolly"]
+    flights = args.flights.split(",") if args.flights else ["loop2_x0.5", "loop2_x1.5", "dolly", "orbit", "pans"]
     runs = [("loop2", name) for name in ("free", "tiny", "fp32", "int8") if name in wanted]
     runs += [(flight, "int8") for flight in flights if "int8" in wanted and flight != "loop2"]
     for name in ("tiny", "fp32", "int8"):

@@ -5,9 +5,10 @@ alignment) runs over a rendered flight at the camera's resolution with a keyfram
 `--every` frames from the scenes oracle (its pointmap and exact pose), each handed to the
 tracker `D` frames after its capture — the anchor latency of the live loop without anything
 else of it (no keyframe process, no pose graph, no CPU load). Printed per latency: frames
-tracked, the Sim(3)-aligned ATE of the tracked poses, and the frame loop's tracker ms
-(median / p99). `--alone S`: only the first anchor, then S seconds of odometry by itself; the
-scale drift is the fitted Sim(3)'s scale against the first anchor's.
+tracked, the Sim(3)-aligned ATE of the tracked poses, and the tracker's CPU ms per frame
+(median / p99, and per stage: thread time, so a loaded machine inflates it less than wall
+time). `--alone S`: only the first anchor, then S seconds of odometry by itself; the scale
+drift is the fitted Sim(3)'s scale against the first anchor's.
 
 Usage: .venv/bin/python benchmarks/tracking_latency.py [--flight loop2] [--every 18] [--latencies 0,6,12,18,24,30]
        .venv/bin/python benchmarks/tracking_latency.py --alone 10
@@ -22,10 +23,11 @@ import time
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
-from live import flight_sequence  # noqa: E402
+import numpy as np
+from live import flight_sequence
 
 FRAME_NS = 33_333_333
+STAGES = ("lk", "pnp", "keyframe", "bundle")  # keyframe includes bundle
 
 
 def run(folder: str, every: int, latency: int, frames: int | None = None) -> dict:
@@ -41,7 +43,7 @@ def run(folder: str, every: int, latency: int, frames: int | None = None) -> dic
 
     cv2.setNumThreads(1)
     oracle = OracleFrontend(folder, seed=0, edge=EDGE_TRIM)
-    tracker, waiting, estimated, truth, times = LiveTracker(), [], [], [], []
+    tracker, waiting, estimated, truth, times = LiveTracker(clock=time.thread_time), [], [], [], []
     count = len(oracle.seq) if frames is None else min(frames, len(oracle.seq))
     for k in range(count):
         rgb = oracle.seq.rgb(k)
@@ -52,12 +54,12 @@ def run(folder: str, every: int, latency: int, frames: int | None = None) -> dic
             depth = out["pts3d_i"][..., 2].astype(np.float32)
             view = grey(crop_resize(rgb))
             waiting.append((k + latency, KeyframeAnchor(k, view, depth, out["conf_i"], out["K"], pose, k * FRAME_NS)))
-        start = time.perf_counter()
-        for due, anchor in [w for w in waiting if w[0] <= k]:
+        start = time.thread_time()  # CPU time: what one core owes this frame, whatever else runs
+        for _, anchor in [w for w in waiting if w[0] <= k]:
             tracker.add_anchor(anchor)
         waiting = [w for w in waiting if w[0] > k]
         result = tracker.track(rgb, k * FRAME_NS)
-        times.append(time.perf_counter() - start)
+        times.append(time.thread_time() - start)
         if not result.lost:
             estimated.append(result.world_T_cam[:3, 3])
             truth.append(oracle.seq.pose(k)[:3, 3])
@@ -71,6 +73,7 @@ def run(folder: str, every: int, latency: int, frames: int | None = None) -> dic
         "scale": float(fit.scale) if fit else float("nan"),
         "ms": (float(np.median(ms)), float(np.percentile(ms, 99))),
         "restarts": tracker.odometry.restarts,
+        "stages_ms": {name: 1e3 * tracker.odometry.timer.seconds(name) / count for name in STAGES},
     }
 
 
@@ -92,13 +95,18 @@ def main() -> None:
         )
         return
     print(f"{args.flight}: a keyframe every {args.every} frames, exact poses; tracker alone")
-    print("| anchor latency (frames / ms) | tracked | ATE m | tracker ms (median / p99) | restarts |")
-    print("|---:|---:|---:|---:|---:|")
+    print(
+        "| anchor latency (frames / ms) | tracked | ATE m | tracker CPU ms (median / p99) | restarts | "
+        "CPU ms per frame: LK / PnP / keyframe / of it BA |"
+    )
+    print("|---:|---:|---:|---:|---:|---:|")
     for latency in (int(v) for v in args.latencies.split(",")):
         r = run(folder, args.every, latency)
         print(
             f"| {latency} / {latency * 1000 / 30:.0f} | {100 * r['tracked']:.1f} % | {r['ate']:.3f} | "
-            f"{r['ms'][0]:.1f} / {r['ms'][1]:.1f} | {r['restarts']} |",
+            f"{r['ms'][0]:.1f} / {r['ms'][1]:.1f} | {r['restarts']} | "
+            + " / ".join(f"{r['stages_ms'][name]:.1f}" for name in STAGES)
+            + " |",
             flush=True,
         )
 

@@ -24,6 +24,7 @@ edges a merged result covered. `keyframe(v)` gives one keyframe's image, depth, 
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 from collections import deque
@@ -40,6 +41,7 @@ from vista_edge.intrinsics import estimate_shared_intrinsics
 from vista_edge.keyframes import FlowKeyframer, Keyframer, StrideKeyframer
 from vista_edge.loops.selection import RetrievalRecord
 from vista_edge.mapping import ViewGraph, split_sim3
+from vista_edge.pass_check import PassCheck
 from vista_edge.pgo_worker import PgoScheduler
 from vista_edge.preprocess import crop_resize, grey
 from vista_edge.spill import Spill, resolve
@@ -128,7 +130,8 @@ class Slam:
     `total_frames` (recorded input) lets `stride` keyframing cap at `max_view_num` as the
     official does. `retrieval` replaces the loop retrieval chosen by `vocab_path`. `live`: see
     the module docstring (anchor pass first, deferred units, no cap); `background_pgo` runs
-    every PGO in a worker thread. With a `spill`, keyframes older than the newest
+    every PGO in a worker thread. `pass_check` (live) checks every pass against the tracker's
+odometry (`vista_edge.pass_check`). With a `spill`, keyframes older than the newest
     `active_views` move their arrays into it (`vista_edge.spill`): memory stays flat however
     long the flight. `stream_pgo_every` adds a windowed PGO over the last
     2 x that many keyframes every that many keyframes (live: the poses tracking anchors to are
@@ -147,8 +150,10 @@ class Slam:
         stream_pgo_every: int | None = None,
         spill: Spill | None = None,
         active_views: int = ACTIVE_VIEWS,
+        pass_check: PassCheck | None = None,
     ) -> None:
         self.config = coerce_config(config)
+        self.pass_check = pass_check
         self.live = live
         self.stream_pgo_every = stream_pgo_every
         self.spill = spill
@@ -319,6 +324,8 @@ class Slam:
             encoded = self.frontend.encode(view)
         with self.timer.stage("graph"):
             i = self.graph.add_view()
+        if self.pass_check is not None:
+            self.pass_check.bind(i)
         self._encoded.append(encoded)
         self._images.append(view)
         self._greys.append(grey_view)
@@ -389,6 +396,16 @@ class Slam:
             return float(pair.conf_ij)
         if not pair.has_points:
             raise ModelError(f"the frontend skipped the point head of accepted pass ({i}, {j}): fix the frontend")
+        if self.pass_check is not None:
+            verdict = self.pass_check.judge(i, j, pair.pose_ij, pair.pts3d_i[..., 2])
+            if not verdict.agrees and not adjacent:
+                self._passes_rejected += 1
+                self._loops_rejected += int(is_loop)
+                log.debug("reject pass (%d, %d): %.1f deg off the odometry", i, j, verdict.rotation_deg)
+                return float(pair.conf_ij)
+            if not verdict.agrees:  # the chain needs the new view's node: placed by the odometry
+                self.pass_check.replaced += 1
+                pair = dataclasses.replace(pair, pose_ij=verdict.pose_ij.astype(pair.pose_ij.dtype))
         with self.timer.stage("graph"):
             self.graph.add_pass(i, j, pair, functools.partial(_shared_intrinsics, pair), is_loop=is_loop)
         if is_loop:

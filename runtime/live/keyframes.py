@@ -85,6 +85,8 @@ class SlamBackend:
         """Offer a frame to the keyframe rule; a snapshot with its anchor when it became a keyframe."""
         chosen_ns = time.monotonic_ns() if chosen_ns is None else chosen_ns
         stamp_ns = frame.source_ns if frame.source_ns is not None else frame.timestamp_ns
+        if self.slam.pass_check is not None:
+            self.slam.pass_check.frame(frame.odometry)
         step = self.slam.step(frame.rgb, stamp_ns * 1e-9)  # a replayed recording keeps its own clock
         anchor, ratio = None, None
         if step.is_keyframe and step.view_id is not None:

@@ -13,20 +13,20 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
 
-from runtime.live.anchor import KeyframeAnchor, transform_pose
+from runtime.live.anchor import KeyframeAnchor, TrackResult, transform_pose
 from runtime.live.frames import LocalFrame, Mounting, level_rotation, roll_pitch_from_accel
 from runtime.live.keyframes import MapSnapshot
 from runtime.live.pose_stream import Event, PoseStream
 from runtime.live.scale import MetricScale, range_ratio
 from runtime.outputs.mavlink import FlightControllerState
-from runtime.tracking.live_tracker import LiveTracker
 from runtime.outputs.sample import PoseSample, PoseSink
 from runtime.sources.base import Frame
+from runtime.tracking.live_tracker import LiveTracker
 
 RANGE_MAX_AGE_NS = 500_000_000
 URGENT_OVERLAP = 0.8  # the newest keyframe's share of the view below this: ask for the next keyframe now
@@ -127,7 +127,7 @@ class LiveLoop:
         # a pass needs overlap: ask early, the next keyframe arrives an anchor's latency later
         urgent = track.lost or self.tracker.overlap() < URGENT_OVERLAP
         self.stats.urgent_frames += int(urgent)
-        self.worker.offer(frame, urgent=urgent)
+        self.worker.offer(replace(frame, odometry=self.tracker.odometry_pose()), urgent=urgent)
         sample = self._publish(frame, track, frozenset(events), reference)
         self.stats.step.add(time.perf_counter() - start)
         return sample

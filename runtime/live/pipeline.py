@@ -73,6 +73,7 @@ class SlamJob:
     viz: bool = False  # the live view (--viz) is on: snapshots carry a MapDetail
 
     def build(self) -> SlamBackend:
+        from vista_edge.pass_check import PassCheck
         from vista_edge.slam import Slam
 
         # warnings of the keyframe side (the loop-retrieval fallback) print as in the parent: `vista-edge: …`
@@ -95,6 +96,7 @@ class SlamJob:
             background_pgo=True,
             stream_pgo_every=STREAM_PGO_EVERY,
             spill=spill,
+            pass_check=PassCheck(),
         )
         return SlamBackend(slam, detail=self.viz)
 
@@ -134,6 +136,8 @@ class SlamJob:
         return {
             "keyframes": stats.keyframes,
             "passes_shed": stats.passes_shed,
+            "passes_against_odometry": slam.pass_check.contradicted if slam.pass_check else 0,
+            "passes_placed_by_odometry": slam.pass_check.replaced if slam.pass_check else 0,
             "pgo_runs": stats.pgo_runs,
             "final_pgo_abandoned": abandoned,
             "write_error": write_error,

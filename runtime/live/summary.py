@@ -48,6 +48,13 @@ def live_summary(loop: LiveLoop, source: Any, wall_s: float, stopped_by: str | N
         "anchors_received": stats.anchors_received,
         "anchors_skipped": stats.anchors_skipped,
         "anchors_refused_intrinsics": len(loop.tracker.refused),
+        "anchors_untrusted": loop.tracker.untrusted,
+        "odometry": {
+            "keyframes": loop.tracker.odometry.keyframes_made,
+            "sessions": loop.tracker.odometry.session,
+            "restarts": loop.tracker.odometry.restarts,
+            "relocalisations": loop.tracker.odometry.relocalisations,
+        },
         "keyframe_switches": stats.keyframe_switches,
         "keyframes": stats.keyframes,
         "snapshot_generation": stats.snapshot_generation,

@@ -8,6 +8,8 @@ from typing import Protocol
 
 import numpy as np
 
+from vista_edge.pass_check import OdometryPose
+
 
 @dataclass(frozen=True)
 class ImuSample:
@@ -25,7 +27,9 @@ class Frame:
     `timestamp_ns` is the capture time: host-monotonic for live cameras, the recording's
     own clock for files (TUM / EuRoC timestamps). `depth` is metres, aligned to `rgb`.
     `source_ns` is the recording's own time of a frame replayed like a camera (None live),
-    so that its poses can be evaluated against the recording's ground truth.
+    so that its poses can be evaluated against the recording's ground truth. `odometry` is what
+    the live tracker knew of the frame when it offered it to the keyframe process (the passes
+    are checked against it).
     """
 
     rgb: np.ndarray
@@ -35,6 +39,7 @@ class Frame:
     imu: tuple[ImuSample, ...] = ()
     intrinsics: np.ndarray | None = None
     source_ns: int | None = None
+    odometry: OdometryPose | None = None
 
     def __post_init__(self) -> None:
         if self.rgb.ndim != 3 or self.rgb.shape[2] != 3 or self.rgb.dtype != np.uint8:

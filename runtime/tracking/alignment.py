@@ -90,7 +90,9 @@ class Alignment:
         for s in samples:
             sR = s.world_T_cam[:3, :3]
             world_R_cam.append(sR / np.cbrt(np.linalg.det(sR)))
-        world_R_vo = chordal_mean(np.stack([R @ s.vo_cam_T_world[:3, :3] for R, s in zip(world_R_cam, samples)]))
+        world_R_vo = chordal_mean(
+            np.stack([R @ s.vo_cam_T_world[:3, :3] for R, s in zip(world_R_cam, samples, strict=True)])
+        )
         vo_centres = np.stack([invert_rigid(s.vo_cam_T_world)[:3, 3] for s in samples])
         world_centres = np.stack([s.world_T_cam[:3, 3] for s in samples])
         translation = np.mean(world_centres - scale * vo_centres @ world_R_vo.T, axis=0)

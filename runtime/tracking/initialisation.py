@@ -37,7 +37,9 @@ class TwoViewStart:
     points: np.ndarray  # (N, 3) in the first camera's frame (meaningful where `good`)
 
 
-def two_view_start(uv_a: np.ndarray, uv_b: np.ndarray, K: np.ndarray, params: InitParams = InitParams()) -> TwoViewStart | None:
+def two_view_start(
+    uv_a: np.ndarray, uv_b: np.ndarray, K: np.ndarray, params: InitParams = InitParams()
+) -> TwoViewStart | None:
     """Relative pose and points from matches `uv_a` -> `uv_b` (N, 2), or None when they cannot give depth."""
     if len(uv_a) < params.min_matches:
         return None
@@ -47,7 +49,7 @@ def two_view_start(uv_a: np.ndarray, uv_b: np.ndarray, K: np.ndarray, params: In
     E, e_mask = cv2.findEssentialMat(a, b, K, method=cv2.RANSAC, prob=0.999, threshold=params.ransac_px)
     if E is None or E.shape != (3, 3):
         return None
-    H, h_mask = cv2.findHomography(a, b, cv2.RANSAC, 2 * params.ransac_px)
+    _, h_mask = cv2.findHomography(a, b, cv2.RANSAC, 2 * params.ransac_px)
     e_inliers = int(e_mask.sum())
     h_inliers = 0 if h_mask is None else int(h_mask.sum())
     if h_inliers / max(h_inliers + e_inliers, 1) > 1.0 - params.homography_ratio and h_inliers > 1.1 * e_inliers:

@@ -16,23 +16,26 @@ in unknown units never leaves.
 
 from __future__ import annotations
 
+import time
 from collections import OrderedDict
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from runtime.live.anchor import KeyframeAnchor, TrackResult, implausible_intrinsics, transform_pose, valid_mask
 from runtime.live.frames import invert_rigid
-from runtime.tracking.alignment import AnchorSample, Alignment, depth_ratio
+from runtime.tracking.alignment import Alignment, AnchorSample, depth_ratio
 from runtime.tracking.camera import ViewMapping
 from runtime.tracking.odometry import FrameRecord, Odometry, OdometryParams
 from runtime.tracking.pnp import project
 from vista_edge.frontend import IMAGE_SIZE
+from vista_edge.pass_check import OdometryPose
 
 
 @dataclass(frozen=True)
 class LiveTrackerParams:
-    odometry: OdometryParams = OdometryParams()
+    odometry: OdometryParams = field(default_factory=OdometryParams)
     trusted_pose_conf: float = 0.75  # the official rel_pose_thres
     conf_quantile: float = 0.3  # the least confident 30 % of a pointmap gives no depth
     good_inliers: int = 120  # quality saturates here
@@ -43,9 +46,9 @@ class LiveTrackerParams:
 class LiveTracker:
     """See the module docstring."""
 
-    def __init__(self, params: LiveTrackerParams | None = None) -> None:
+    def __init__(self, params: LiveTrackerParams | None = None, clock: Callable[[], float] = time.perf_counter) -> None:
         self.params = params or LiveTrackerParams()
-        self.odometry = Odometry(self.params.odometry)
+        self.odometry = Odometry(self.params.odometry, clock)
         self.alignment = Alignment()
         self.anchors: OrderedDict[int, KeyframeAnchor] = OrderedDict()
         self.refused: dict[int, str] = {}
@@ -54,6 +57,7 @@ class LiveTracker:
         self.newest: int | None = None
         self._last_pose: np.ndarray | None = None
         self._pending: list[KeyframeAnchor] = []
+        self._last_depth = float("nan")  # median depth of the last tracked frame's points, odometry units
 
     @property
     def last_pose(self) -> np.ndarray | None:
@@ -65,6 +69,8 @@ class LiveTracker:
         if self.mapping is None:
             self.mapping = ViewMapping.for_camera(rgb.shape[1], rgb.shape[0], self.params.max_width)
         frame = self.odometry.step(self.mapping.working_grey(rgb), capture_ns)
+        if np.isfinite(frame.median_depth):
+            self._last_depth = frame.median_depth
         pending, self._pending = self._pending, []
         for anchor in pending:  # keyframes of this very frame (no latency at all)
             self._take(anchor)
@@ -120,6 +126,13 @@ class LiveTracker:
             return None
         return transform_pose(self.alignment.world_T_vo, invert_rigid(cam_T_world))
 
+    def odometry_pose(self) -> OdometryPose | None:
+        """The odometry's pose of the newest frame, for the keyframe process's pass check (None while lost)."""
+        vo = self.odometry
+        if vo.last_pose is None or not np.isfinite(self._last_depth):
+            return None
+        return OdometryPose(vo.session, vo.last_pose, self._last_depth)
+
     def overlap(self) -> float:
         """Share of the newest keyframe's tracks (in its own frame) still tracked now."""
         anchor = self.anchors.get(self.newest) if self.newest is not None else None
@@ -136,7 +149,9 @@ class LiveTracker:
             self.untrusted += 1
             return
         self.alignment.add(
-            AnchorSample(anchor.keyframe_id, record.session, np.asarray(anchor.world_T_cam, float), record.cam_T_world, ratio)
+            AnchorSample(
+                anchor.keyframe_id, record.session, np.asarray(anchor.world_T_cam, float), record.cam_T_world, ratio
+            )
         )
 
     def _depth_at(self, anchor: KeyframeAnchor, record: FrameRecord) -> np.ndarray:
@@ -171,7 +186,9 @@ class LiveTracker:
             nan = float("nan")
             return TrackResult(keyframe_id, None, tracked, inliers, -1, nan, nan, nan, nan)
         scale = float(np.cbrt(np.linalg.det(self.alignment.world_T_vo[:3, :3])))
-        quality = int(np.clip(round(100 * inliers / max(tracked, 1) * min(1.0, inliers / self.params.good_inliers)), 1, 100))
+        quality = int(
+            np.clip(round(100 * inliers / max(tracked, 1) * min(1.0, inliers / self.params.good_inliers)), 1, 100)
+        )
         return TrackResult(
             keyframe_id=keyframe_id,
             world_T_cam=pose,
@@ -179,7 +196,7 @@ class LiveTracker:
             inliers=inliers,
             quality=quality,
             reprojection_px=residual_px if np.isfinite(residual_px) else 1.0,
-            median_depth=vo_depth * scale if np.isfinite(vo_depth) else float("nan"),
+            median_depth=(vo_depth if np.isfinite(vo_depth) else self._last_depth) * scale,
             mean_conf=3.0,
             focal_px=float(self.odometry.K[0, 0]),
             anchored=inliers,

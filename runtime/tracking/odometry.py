@@ -21,7 +21,9 @@ them to the SLAM world.
 
 from __future__ import annotations
 
+import time
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -35,6 +37,7 @@ from runtime.tracking.relocalisation import Relocaliser
 from runtime.tracking.tracks import Tracker2D, TrackParams, Tracks
 from runtime.tracking.triangulation import TriangulationParams, triangulate
 from vista_edge.geometry import so3
+from vista_edge.stage_timer import StageTimer
 
 
 @dataclass(frozen=True)
@@ -43,12 +46,12 @@ class OdometryParams:
     pnp: PnpParams = field(default_factory=PnpParams)
     triangulation: TriangulationParams = field(default_factory=TriangulationParams)
     init: InitParams = field(default_factory=InitParams)
-    bundle: BundleParams = field(default_factory=BundleParams)
-    window: int = 7  # keyframes in the bundle adjustment
+    bundle: BundleParams = field(default_factory=lambda: BundleParams(iterations=3))
+    window: int = 5  # keyframes in the bundle adjustment
     fixed: int = 2  # oldest window keyframes held fixed (gauge and scale)
-    keyframe_min_frames: int = 2
+    keyframe_min_frames: int = 3
     keyframe_max_frames: int = 10
-    keyframe_points_ratio: float = 0.75  # fewer tracked points than this share of the last keyframe's: a keyframe
+    keyframe_points_ratio: float = 0.6  # fewer tracked points than this share of the last keyframe's: a keyframe
     keyframe_flow_px: float = 20.0  # median track motion since the last keyframe beyond this: a keyframe
     thin_points: int = 60  # fewer points than this: long-lived tracks join at the median depth
     drop_px: float = 6.0  # a track this far off the solved pose is a bad track: it ends
@@ -85,8 +88,9 @@ class OdometryFrame:
 class Odometry:
     """See the module docstring. `K` (working image) must be set before it can start."""
 
-    def __init__(self, params: OdometryParams | None = None) -> None:
+    def __init__(self, params: OdometryParams | None = None, clock: Callable[[], float] = time.perf_counter) -> None:
         self.params = params or OdometryParams()
+        self.timer = StageTimer(clock)  # seconds per stage: lk, pnp, keyframe, bundle
         self.K: np.ndarray | None = None
         self.map: LocalMap | None = None
         self.session = 0
@@ -118,7 +122,8 @@ class Odometry:
         predicted = self._predict(capture_ns)
         if self._prev is not None:
             start = self._predicted_pixels(predicted)
-            self._tracks = self._tracker.follow(self._prev, grey, self._tracks, start)
+            with self.timer.stage("lk"):
+                self._tracks = self._tracker.follow(self._prev, grey, self._tracks, start)
         self._prev = grey
         result = self._lost()
         if self.map is not None and self.K is not None:
@@ -141,9 +146,10 @@ class Odometry:
         assert self.map is not None and self.K is not None
         has, row = self.map.lookup(self._tracks.ids)
         world, uv = self.map.points[row[has]], self._tracks.uv[has]
-        solution = solve_pnp(world, uv, self.K, predicted, self.params.pnp)
-        if not solution.found and predicted is not None:
-            solution = solve_pnp(world, uv, self.K, None, self.params.pnp)
+        with self.timer.stage("pnp"):
+            solution = solve_pnp(world, uv, self.K, predicted, self.params.pnp)
+            if not solution.found and predicted is not None:
+                solution = solve_pnp(world, uv, self.K, None, self.params.pnp)
         if not solution.found:
             return self._lost(int(has.sum()))
         self._lost_frames = 0
@@ -155,7 +161,8 @@ class Odometry:
         self._since_keyframe += 1
         keyframe = self._wants_keyframe(inliers)
         if keyframe:
-            pose = self._insert_keyframe(grey, capture_ns, pose)
+            with self.timer.stage("keyframe"):
+                pose = self._insert_keyframe(grey, capture_ns, pose)
         depth = project(pose, world[solution.inliers], self.K)[1]
         rms = float(np.sqrt(np.mean(solution.residual_px[solution.inliers] ** 2)))
         return OdometryFrame(pose, self.session, int(has.sum()), inliers, rms, float(np.median(depth)), keyframe)
@@ -232,7 +239,8 @@ class Odometry:
             K=self.K,
             fixed=fixed,
         )
-        result = bundle_adjust(problem, p.bundle)
+        with self.timer.stage("bundle"):
+            result = bundle_adjust(problem, p.bundle)
         points = local.points.copy()
         points[points_used] = result.points
         bad_obs = result.residual_px > p.cull_px
@@ -277,7 +285,9 @@ class Odometry:
         ids = common[start.good]
         frames = (
             Keyframe(self.keyframes_made, int(first_ns), np.eye(4), first.ids, first.uv),
-            Keyframe(self.keyframes_made + 1, capture_ns, start.cam_T_world, self._tracks.ids.copy(), self._tracks.uv.copy()),
+            Keyframe(
+                self.keyframes_made + 1, capture_ns, start.cam_T_world, self._tracks.ids.copy(), self._tracks.uv.copy()
+            ),
         )
         self._begin(LocalMap.start(frames, ids, start.points[start.good]))
         return OdometryFrame(start.cam_T_world, self.session, len(ids), len(ids), 0.0, 1.0, True)
@@ -311,7 +321,7 @@ class Odometry:
         return True
 
     def add_depth(self, record: FrameRecord, depth: np.ndarray) -> int:
-        """A keyframe's depth (odometry units) at a remembered frame's tracks: points for tracks with none or a weak one."""
+        """A keyframe's depth (odometry units) at a remembered frame's tracks: points where none or a weak one."""
         if self.map is None or record.cam_T_world is None or record.session != self.session:
             return 0
         has, row = self.map.lookup(record.ids)
@@ -338,7 +348,9 @@ class Odometry:
         for keyframe in local.keyframes:  # the frames that started the session now have poses in it
             record = self.history.get(keyframe.capture_ns)
             if record is not None:
-                self.history[keyframe.capture_ns] = replace(record, cam_T_world=keyframe.cam_T_world, session=self.session)
+                self.history[keyframe.capture_ns] = replace(
+                    record, cam_T_world=keyframe.cam_T_world, session=self.session
+                )
 
     def _recover(self, grey: np.ndarray, capture_ns: int) -> OdometryFrame:
         """Relocalise against the odometry's own keyframes every few lost frames; start afresh after a while."""

@@ -1,8 +1,9 @@
 """Finding the camera again after a loss: ORB matches against the odometry's own keyframes.
 
 LK needs a start near the answer; after a loss (motion blur, a fast turn) the displacement is
-unknown. Each window keyframe keeps ORB descriptors of its observations that have points; a
-lost frame's ORB features are matched to them (newest keyframe first, Lowe's ratio test) and
+unknown. The newest keyframes keep their images and their observations that have points; on a
+loss they are described with ORB at those pixels (only then: describing costs), the lost
+frame's ORB features are matched to them (newest keyframe first, Lowe's ratio test), and
 PnP + RANSAC solves the pose. The matched tracks come back under their old ids, so the map's
 points are tracked again with no new triangulation.
 """
@@ -23,33 +24,37 @@ KEEP = 5  # keyframes remembered
 
 
 @dataclass(frozen=True)
-class _Described:
+class _Remembered:
+    """A keyframe's image and its observations with points; described only when a loss needs it."""
+
+    grey: np.ndarray
+    uv: np.ndarray
     ids: np.ndarray
     points: np.ndarray
-    descriptors: np.ndarray
 
 
 class Relocaliser:
     def __init__(self, features: int = 1000) -> None:
         self._orb = cv2.ORB_create(nfeatures=features, edgeThreshold=15, patchSize=15)
         self._matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
-        self._keyframes: deque[_Described] = deque(maxlen=KEEP)
+        self._keyframes: deque[_Remembered] = deque(maxlen=KEEP)
 
     def remember(self, grey: np.ndarray, keyframe: Keyframe, local: LocalMap) -> None:
-        """Describe a keyframe's observations that have points (in its own image `grey`)."""
+        """Keep a keyframe's image and its observations that have points (cheap: no ORB yet)."""
         has, row = local.lookup(keyframe.ids)
-        if has.sum() < 10:
-            return
-        keypoints = [cv2.KeyPoint(float(u), float(v), 15) for u, v in keyframe.uv[has]]
-        keypoints, descriptors = self._orb.compute(grey, keypoints)
+        if has.sum() >= 10:
+            self._keyframes.append(_Remembered(grey, keyframe.uv[has], keyframe.ids[has], local.points[row[has]]))
+
+    def _describe(self, kept: _Remembered) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """ORB descriptors at a kept keyframe's observations: (ids, points, descriptors) of those described."""
+        keypoints = [cv2.KeyPoint(float(u), float(v), 15) for u, v in kept.uv]
+        keypoints, descriptors = self._orb.compute(kept.grey, keypoints)
         if descriptors is None or not keypoints:
-            return
+            return None
         uv = np.array([k.pt for k in keypoints], np.float32)
         # compute() may drop keypoints near the border: find each survivor's observation again
-        index = np.flatnonzero(has)
-        distance = np.linalg.norm(keyframe.uv[index][None, :, :] - uv[:, None, :], axis=2)
-        nearest = index[np.argmin(distance, axis=1)]
-        self._keyframes.append(_Described(keyframe.ids[nearest], local.points[row[nearest]], descriptors))
+        nearest = np.argmin(np.linalg.norm(kept.uv[None, :, :] - uv[:, None, :], axis=2), axis=1)
+        return kept.ids[nearest], kept.points[nearest], descriptors
 
     def relocalise(
         self, grey: np.ndarray, K: np.ndarray, params: PnpParams
@@ -59,16 +64,20 @@ class Relocaliser:
         if descriptors is None or len(keypoints) < params.min_inliers:
             return None
         current = np.array([k.pt for k in keypoints], np.float32)
-        for described in reversed(self._keyframes):
-            pairs = self._matcher.knnMatch(described.descriptors, descriptors, k=2)
+        for kept in reversed(self._keyframes):
+            described = self._describe(kept)
+            if described is None:
+                continue
+            ids, points, kept_descriptors = described
+            pairs = self._matcher.knnMatch(kept_descriptors, descriptors, k=2)
             good = [p[0] for p in pairs if len(p) == 2 and p[0].distance < RATIO * p[1].distance]
             if len(good) < params.min_inliers:
                 continue
             query = np.array([m.queryIdx for m in good])
             train = np.array([m.trainIdx for m in good])
-            solution = solve_pnp(described.points[query], current[train], K, None, params)
+            solution = solve_pnp(points[query], current[train], K, None, params)
             if solution.found:
                 inliers = solution.inliers
-                ids, unique = np.unique(described.ids[query][inliers], return_index=True)
-                return solution.cam_T_world, ids, current[train][inliers][unique]
+                found, unique = np.unique(ids[query][inliers], return_index=True)
+                return solution.cam_T_world, found, current[train][inliers][unique]
         return None

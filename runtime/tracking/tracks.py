@@ -21,7 +21,7 @@ class TrackParams:
     per_cell: int = 5  # corners wanted per cell
     quality_level: float = 0.003
     min_distance_px: float = 8.0
-    lk_window: int = 21
+    lk_window: int = 15
     lk_levels: int = 3
     forward_backward_px: float = 1.0
     border_px: int = 4
@@ -58,7 +58,7 @@ class Tracker2D:
         self._lk = {
             "winSize": (p.lk_window, p.lk_window),
             "maxLevel": p.lk_levels,
-            "criteria": (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03),
+            "criteria": (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 10, 0.03),
         }
 
     def follow(self, previous: np.ndarray, grey: np.ndarray, tracks: Tracks, start: np.ndarray | None = None) -> Tracks:
@@ -125,4 +125,3 @@ class Tracker2D:
         cx = np.clip((uv[:, 0] // cell_w).astype(int), 0, cols - 1)
         cy = np.clip((uv[:, 1] // cell_h).astype(int), 0, rows - 1)
         return cy * cols + cx
-
