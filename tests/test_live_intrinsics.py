@@ -13,7 +13,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from runtime.live.anchor import MAX_FOV_DEG, MIN_FOV_DEG, KeyframeAnchor, implausible_intrinsics
-from runtime.live.tracking import FrameTracker
+from runtime.tracking.live_tracker import LiveTracker
 from vista_edge.frontend import IMAGE_SIZE
 
 
@@ -55,14 +55,14 @@ def test_fields_of_view_no_lens_has_are_refused():
     assert implausible_intrinsics(K_of(float("nan"))) is not None
 
 
-def test_the_tracker_leaves_a_refused_keyframe_out_of_its_map():
-    tracker = FrameTracker()
-    tracker.track(np.zeros((IMAGE_SIZE, IMAGE_SIZE), np.uint8), 0)
+def test_the_tracker_takes_nothing_from_a_refused_keyframe():
+    tracker = LiveTracker()
+    tracker.track(np.zeros((240, 320, 3), np.uint8), 0)
     tracker.add_anchor(anchor_with(K_of(-10.0), keyframe_id=3))
     assert 3 not in tracker.anchors and "focal length -10" in tracker.refused[3]
-    assert tracker.hand_over(3, np.zeros((IMAGE_SIZE, IMAGE_SIZE), np.uint8)) is None
+    assert tracker.odometry.K is None  # its intrinsics were not taken either
     tracker.add_anchor(anchor_with(K_of(focal_for(60.0)), keyframe_id=4))
-    assert 4 in tracker.anchors and 4 not in tracker.refused
+    assert 4 in tracker.anchors and 4 not in tracker.refused and tracker.odometry.K is not None
 
 
 def test_the_tiny_model_on_a_still_camera_streams_lost_frames_and_says_why(tmp_path):

@@ -9,7 +9,6 @@ from test_slam_graph import ExactFrontend, frames
 from runtime.live.keyframes import SlamBackend
 from runtime.live.pipeline import live_config
 from runtime.sources.base import Frame
-from vista_edge.preprocess import crop_resize, grey
 from vista_edge.slam import Slam
 
 
@@ -77,23 +76,22 @@ def test_a_still_camera_gets_its_first_anchor_and_is_tracked():
     """A drone on its pad: the flow rule alone never makes a second keyframe; live mode does after 0.5 s."""
     from oracle_frontend import OracleAdapter, render_sequence
 
-    from runtime.live.tracking import FrameTracker
+    from runtime.tracking.live_tracker import LiveTracker
 
     oracle = OracleAdapter(render_sequence("loop2"))
     backend = SlamBackend(Slam(oracle, live_config(None), live=True))
     still, _ = next(oracle.frames())
-    tracker, anchor_at, tracked = FrameTracker(), None, 0
+    tracker, anchor_at, tracked = LiveTracker(), None, 0
     for k in range(45):  # 1.5 s at 30 Hz
         frame = Frame(rgb=still, timestamp_ns=k * 33_333_333, seq=k)
         snapshot = backend.take_frame(frame)
-        result = tracker.track(grey(crop_resize(still)), frame.timestamp_ns)
+        result = tracker.track(still, frame.timestamp_ns)
         if snapshot is not None and snapshot.anchor is not None and anchor_at is None:
             anchor_at = k
-            tracker.add_anchor(snapshot.anchor)
-            result = tracker.hand_over(snapshot.anchor.keyframe_id, grey(crop_resize(still))) or result
+            tracker.add_anchor(snapshot.anchor)  # starts the odometry from its depth: the next frame is tracked
         tracked += int(not result.lost)
     assert anchor_at is not None and anchor_at <= 16
-    assert tracked >= 45 - anchor_at - 1
+    assert tracked >= 45 - anchor_at - 2
     assert np.allclose(tracker.last_pose[:3, 3], snapshot_pose(backend), atol=0.05)
 
 

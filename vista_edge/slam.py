@@ -126,16 +126,16 @@ def _shared_intrinsics(pair: PairResult) -> np.ndarray:
 class Slam:
     """The pipeline on raw RGB frames; see the module docstring for the call sequence.
 
-    `config` is a `SlamConfig` or a dict of official keys overriding the defaults.
-    `total_frames` (recorded input) lets `stride` keyframing cap at `max_view_num` as the
-    official does. `retrieval` replaces the loop retrieval chosen by `vocab_path`. `live`: see
-    the module docstring (anchor pass first, deferred units, no cap); `background_pgo` runs
-    every PGO in a worker thread. `pass_check` (live) checks every pass against the tracker's
-odometry (`vista_edge.pass_check`). With a `spill`, keyframes older than the newest
-    `active_views` move their arrays into it (`vista_edge.spill`): memory stays flat however
-    long the flight. `stream_pgo_every` adds a windowed PGO over the last
-    2 x that many keyframes every that many keyframes (live: the poses tracking anchors to are
-    optimised ones, not a chain of raw passes between the official `pgo_every` runs).
+        `config` is a `SlamConfig` or a dict of official keys overriding the defaults.
+        `total_frames` (recorded input) lets `stride` keyframing cap at `max_view_num` as the
+        official does. `retrieval` replaces the loop retrieval chosen by `vocab_path`. `live`: see
+        the module docstring (anchor pass first, deferred units, no cap); `background_pgo` runs
+        every PGO in a worker thread. `pass_check` (live) checks every pass against the tracker's
+    odometry (`vista_edge.pass_check`). With a `spill`, keyframes older than the newest
+        `active_views` move their arrays into it (`vista_edge.spill`): memory stays flat however
+        long the flight. `stream_pgo_every` adds a windowed PGO over the last
+        2 x that many keyframes every that many keyframes (live: the poses tracking anchors to are
+        optimised ones, not a chain of raw passes between the official `pgo_every` runs).
     """
 
     def __init__(

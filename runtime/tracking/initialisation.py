@@ -4,7 +4,8 @@ Between a reference frame and the current one, a general scene under translation
 essential matrix; a planar scene, or a camera that only rotated, fits a homography better
 (ORB-SLAM's model selection). Only a translation with enough parallax gives depth, so an
 initialisation is accepted when the essential model wins, the recovered motion triangulates
-enough points at `min_parallax_deg`, and they lie in front of both cameras. The map's scale is
+enough points at `min_parallax_deg`, and they lie in front of both cameras; a two-view bundle
+adjustment then refines RANSAC's minimal-sample model on every inlier. The map's scale is
 arbitrary (median depth 1); anchors give it meaning later.
 """
 
@@ -15,6 +16,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from runtime.tracking.bundle_adjustment import BundleParams, BundleProblem, bundle_adjust
 from runtime.tracking.triangulation import TriangulationParams, triangulate
 
 
@@ -71,8 +73,23 @@ def two_view_start(
     good = result.good & (pose_mask.ravel() > 0)
     if good.sum() < params.min_points:
         return None
-    depth = result.points[good, 2]
-    scale = 1.0 / float(np.median(depth))
-    second = cam_T_world[1].copy()
+    # RANSAC's model is fitted to a minimal sample: refine motion and points on every inlier
+    m = int(good.sum())
+    refined = bundle_adjust(
+        BundleProblem(
+            cam_T_world=cam_T_world,
+            points=result.points[good],
+            cam_index=np.repeat([0, 1], m),
+            point_index=np.tile(np.arange(m), 2),
+            pixels=np.concatenate([a[good], b[good]]),
+            K=K,
+            fixed=np.array([True, False]),
+        ),
+        BundleParams(iterations=5),
+    )
+    points = result.points.copy()
+    points[good] = refined.points
+    scale = 1.0 / float(np.median(points[good, 2]))  # the session's unit: median depth 1
+    second = refined.cam_T_world[1].copy()
     second[:3, 3] *= scale
-    return TwoViewStart(second, good, result.points * scale)
+    return TwoViewStart(second, good, points * scale)

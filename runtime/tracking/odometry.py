@@ -39,6 +39,8 @@ from runtime.tracking.triangulation import TriangulationParams, triangulate
 from vista_edge.geometry import so3
 from vista_edge.stage_timer import StageTimer
 
+MAX_EXTRAPOLATION = 10.0  # frames' worth of constant-velocity prediction across a gap
+
 
 @dataclass(frozen=True)
 class OdometryParams:
@@ -98,6 +100,7 @@ class Odometry:
         self.keyframes_made = 0
         self.restarts = 0
         self.relocalisations = 0
+        self.bridged = 0  # losses bridged by LK from the last tracked frame
         self._tracker = Tracker2D(self.params.tracks)
         self._relocaliser = Relocaliser()
         self._tracks = Tracks.empty()
@@ -107,6 +110,7 @@ class Odometry:
         self._since_keyframe = 0
         self._lost_frames = 0
         self._keyframe_points = 0
+        self._last_good: tuple[np.ndarray, Tracks] | None = None  # the last tracked frame and its tracks
 
     @property
     def started(self) -> bool:
@@ -114,8 +118,8 @@ class Odometry:
 
     @property
     def last_pose(self) -> np.ndarray | None:
-        """cam_T_world of the last tracked frame (None while lost)."""
-        return self._motion[-1][1] if self._motion else None
+        """cam_T_world of the newest frame (None when it was lost)."""
+        return self._motion[-1][1] if self._motion and self._lost_frames == 0 else None
 
     def step(self, grey: np.ndarray, capture_ns: int) -> OdometryFrame:
         """Track one working-resolution grey frame."""
@@ -123,7 +127,11 @@ class Odometry:
         if self._prev is not None:
             start = self._predicted_pixels(predicted)
             with self.timer.stage("lk"):
-                self._tracks = self._tracker.follow(self._prev, grey, self._tracks, start)
+                followed = self._tracker.follow(self._prev, grey, self._tracks, start)
+                if start is not None and len(followed) < 0.6 * len(self._tracks):  # the prediction was wrong
+                    plain = self._tracker.follow(self._prev, grey, self._tracks, None)
+                    followed = plain if len(plain) > len(followed) else followed
+                self._tracks = followed
         self._prev = grey
         result = self._lost()
         if self.map is not None and self.K is not None:
@@ -133,10 +141,10 @@ class Odometry:
         elif self.K is not None:
             result = self._try_start(grey, capture_ns)
         if result.cam_T_world is None:
-            self._motion.clear()
             self._tracks = self._tracker.replenish(grey, self._tracks)
         else:
             self._motion = [*self._motion[-1:], (capture_ns, result.cam_T_world)]
+            self._last_good = (grey, self._tracks)
         self._remember(capture_ns, result.cam_T_world)
         return result
 
@@ -353,22 +361,58 @@ class Odometry:
                 )
 
     def _recover(self, grey: np.ndarray, capture_ns: int) -> OdometryFrame:
-        """Relocalise against the odometry's own keyframes every few lost frames; start afresh after a while."""
+        """Relocalise against the odometry's own keyframes (each of the first lost frames, then every few);
+        start afresh when that still fails after `restart_after` lost frames."""
         self._lost_frames += 1
-        if self._lost_frames % self.params.relocalise_every == 1:
-            found = self._relocaliser.relocalise(grey, self.K, self.params.pnp)
-            if found is not None:
-                pose, ids, uv = found
-                self.relocalisations += 1
-                self._lost_frames = 0
-                fresh = Tracks(ids, uv.astype(np.float32))
-                self._tracks = fresh.joined(self._tracks.subset(~np.isin(self._tracks.ids, ids)))
-                return OdometryFrame(pose, self.session, len(ids), len(ids), 0.0, float("nan"), False)
-        if self._lost_frames >= self.params.restart_after:
+        lost = self._lost_frames
+        bridged = self._bridge(grey, capture_ns)
+        if bridged is not None:
+            return bridged
+        if lost > self.params.relocalise_every and lost % self.params.relocalise_every:
+            return self._lost()  # a long loss: relocalisation is tried every few frames only
+        found = self._relocaliser.relocalise(grey, self.K, self.params.pnp)
+        if found is not None:
+            pose, ids, uv = found
+            self.relocalisations += 1
+            self._lost_frames = 0
+            fresh = Tracks(ids, uv.astype(np.float32))
+            self._tracks = fresh.joined(self._tracks.subset(~np.isin(self._tracks.ids, ids)))
+            return OdometryFrame(pose, self.session, len(ids), len(ids), 0.0, float("nan"), False)
+        if lost >= self.params.restart_after:
             self.map = None  # start afresh: a new session
+            self._motion, self._last_good = [], None
             self.restarts += 1
             self._reference = None
         return self._lost()
+
+    def _bridge(self, grey: np.ndarray, capture_ns: int) -> OdometryFrame | None:
+        """A short loss (a bad frame, blur): the last tracked frame's points found again by LK.
+
+        Started at their projections through the last motion carried over the gap, so the
+        same map goes on with no relocalisation search at all.
+        """
+        if self._last_good is None or len(self._motion) < 2 or self._lost_frames > self.params.restart_after:
+            return None
+        last_grey, last_tracks = self._last_good
+        has, row = self.map.lookup(last_tracks.ids)
+        if has.sum() < self.params.pnp.min_inliers:
+            return None
+        predicted = self._predict(capture_ns)
+        with_points = last_tracks.subset(has)
+        uv, depth = project(predicted, self.map.points[row[has]], self.K)
+        start = np.where(((depth > 0) & np.all(np.isfinite(uv), axis=1))[:, None], uv, with_points.uv)
+        with self.timer.stage("lk"):
+            found = self._tracker.follow(last_grey, grey, with_points, start)
+        has, row = self.map.lookup(found.ids)
+        solution = solve_pnp(self.map.points[row], found.uv, self.K, predicted, self.params.pnp)
+        if not solution.found:
+            return None
+        self._tracks = self._tracker.replenish(grey, found.subset(solution.residual_px < self.params.drop_px))
+        self._since_keyframe = self.params.keyframe_max_frames  # the next tracked frame rebuilds the map's points
+        self._lost_frames = 0
+        self.bridged += 1
+        inliers = int(solution.inliers.sum())
+        return OdometryFrame(solution.cam_T_world, self.session, len(found), inliers, 0.0, float("nan"), False)
 
     # -- bookkeeping ---------------------------------------------------------------------------
 
@@ -381,7 +425,7 @@ class Odometry:
         (t0, pose0), (t1, pose1) = self._motion
         if t1 <= t0 or capture_ns <= t1:
             return pose1
-        ratio = min((capture_ns - t1) / (t1 - t0), 5.0)
+        ratio = min((capture_ns - t1) / (t1 - t0), MAX_EXTRAPOLATION)
         delta = pose1 @ invert_rigid(pose0)  # camera motion t0 -> t1, in the camera frame
         step = np.eye(4)
         step[:3, :3] = so3.exp(so3.log(delta[:3, :3]) * ratio)

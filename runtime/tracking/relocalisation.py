@@ -21,6 +21,7 @@ from runtime.tracking.pnp import PnpParams, solve_pnp
 
 RATIO = 0.8
 KEEP = 5  # keyframes remembered
+NEAR_PX = 2.5  # an ORB corner this close to an observation takes its point
 
 
 @dataclass(frozen=True)
@@ -46,15 +47,21 @@ class Relocaliser:
             self._keyframes.append(_Remembered(grey, keyframe.uv[has], keyframe.ids[has], local.points[row[has]]))
 
     def _describe(self, kept: _Remembered) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """ORB descriptors at a kept keyframe's observations: (ids, points, descriptors) of those described."""
-        keypoints = [cv2.KeyPoint(float(u), float(v), 15) for u, v in kept.uv]
-        keypoints, descriptors = self._orb.compute(kept.grey, keypoints)
+        """ORB features of a kept keyframe that lie on one of its observations with a point.
+
+        (ids, points, descriptors). ORB's own corners, not the tracks' pixels: a descriptor
+        matches another one only at the same kind of corner.
+        """
+        keypoints, descriptors = self._orb.detectAndCompute(kept.grey, None)
         if descriptors is None or not keypoints:
             return None
         uv = np.array([k.pt for k in keypoints], np.float32)
-        # compute() may drop keypoints near the border: find each survivor's observation again
-        nearest = np.argmin(np.linalg.norm(kept.uv[None, :, :] - uv[:, None, :], axis=2), axis=1)
-        return kept.ids[nearest], kept.points[nearest], descriptors
+        distance = np.linalg.norm(kept.uv[None, :, :] - uv[:, None, :], axis=2)
+        nearest = np.argmin(distance, axis=1)
+        on_track = distance[np.arange(len(uv)), nearest] < NEAR_PX
+        if on_track.sum() < 10:
+            return None
+        return kept.ids[nearest[on_track]], kept.points[nearest[on_track]], descriptors[on_track]
 
     def relocalise(
         self, grey: np.ndarray, K: np.ndarray, params: PnpParams

@@ -70,9 +70,8 @@ class Tracker2D:
         if start is not None:
             flags, guess = cv2.OPTFLOW_USE_INITIAL_FLOW, start.reshape(-1, 1, 2).astype(np.float32).copy()
         forward, status, _ = cv2.calcOpticalFlowPyrLK(previous, grey, points, guess, flags=flags, **self._lk)
-        backward, status_back, _ = cv2.calcOpticalFlowPyrLK(
-            grey, previous, forward, points.copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **self._lk
-        )
+        # backward from where forward landed (not from the answer): a wrong match does not come back
+        backward, status_back, _ = cv2.calcOpticalFlowPyrLK(grey, previous, forward, None, **self._lk)
         forward = forward.reshape(-1, 2)
         error = np.linalg.norm(backward.reshape(-1, 2) - tracks.uv, axis=1)
         keep = (status.ravel() == 1) & (status_back.ravel() == 1) & (error < self.params.forward_backward_px)
