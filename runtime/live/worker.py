@@ -12,7 +12,7 @@ works in priority order:
    queue is within its bound (`wants_frame`);
 2. otherwise one queued unit (another neighbour pass, a loop search, a PGO).
 
-The child asks for a frame (`WANT`) only when it is about to take one, and the parent's
+The child asks for a frame (`Want`) only when it is about to take one, and the parent's
 sender thread answers with the newest frame it has: no frame queue builds up anywhere.
 
 Stopping: the child ignores SIGINT, SIGTERM and SIGHUP from its first instruction (it is
@@ -20,7 +20,8 @@ started with them blocked, so a Ctrl-C to the whole process group during its sta
 kill it either) and SIGXFSZ (a file-size limit fails a write instead of killing it). The parent
 stops it with a message; the child's final work (`KeyframeJob.finish`) reports each phase
 (`final-pgo`, `write`) and waits for the parent's go-ahead, so the parent announces the phases
-(`vista_edge.phases`) and a fault harness can stop the run inside each one. A `SHORTEN` message
+(`vista_edge.phases`) and a fault harness can stop the run inside each one. Messages are the
+frozen types of `runtime.live.messages`, matched by type. A `Shorten` message
 (a second stop signal) skips the final PGO, or abandons it if it is running. The child exits
 by itself within a second if the parent disappears (kill -9). Every wait on it is bounded.
 """
@@ -40,24 +41,26 @@ from collections.abc import Callable, Iterator
 from typing import Any, Protocol
 
 from runtime.live.keyframes import MapSnapshot
+from runtime.live.messages import (
+    Failed,
+    Finished,
+    FrameOffer,
+    Go,
+    Phase,
+    Ready,
+    Shorten,
+    Stop,
+    ToChild,
+    ToParent,
+    Update,
+    Urgent,
+    Want,
+)
 from runtime.sources.base import Frame
 from vista_edge.errors import KeyframeProcessError, VistaEdgeError
 from vista_edge.phases import HOLD_MAX_S
 from vista_edge.stop import Abandoned, ignore_stops, stop_signals, stops_blocked
 
-FRAME, STOP, SHORTEN, URGENT, WANT, READY, UPDATE, ERROR, FINISHED, PHASE, GO = (
-    "frame",
-    "stop",
-    "shorten",
-    "urgent",
-    "want",
-    "ready",
-    "update",
-    "error",
-    "finished",
-    "phase",
-    "go",
-)
 PARENT_CHECK_S = 1.0
 M_MMAP_THRESHOLD = -3  # glibc mallopt parameter
 MMAP_THRESHOLD_BYTES = 128 * 1024
@@ -121,29 +124,30 @@ class _Inbox:
     def _read(self) -> None:
         while True:
             try:
-                kind, payload = self.conn.recv()
+                message: ToChild = self.conn.recv()
             except (EOFError, OSError):
                 os._exit(0)  # the parent is gone: nobody wants the results
             with self._arrived:
-                if kind == FRAME:
-                    self._frame = payload
-                elif kind == URGENT:
-                    self.urgent = bool(payload)
-                elif kind == STOP:
-                    self.stop_info = payload
-                    self.stopping.set()
-                    stop_signals().request("stop")  # work that waits (a remote frontend's retries) gives up
-                elif kind == SHORTEN:
-                    self.shorten.set()
-                    if self._abandonable and self._main is not None:
-                        signal.pthread_kill(self._main, ABANDON_SIGNAL)
-                elif kind == GO:
-                    self._go.set()
+                match message:
+                    case FrameOffer(frame):
+                        self._frame = frame
+                    case Urgent(value):
+                        self.urgent = value
+                    case Stop(info):
+                        self.stop_info = info
+                        self.stopping.set()
+                        stop_signals().request("stop")  # work that waits (a remote frontend's retries) gives up
+                    case Shorten():
+                        self.shorten.set()
+                        if self._abandonable and self._main is not None:
+                            signal.pthread_kill(self._main, ABANDON_SIGNAL)
+                    case Go():
+                        self._go.set()
                 self._arrived.notify_all()
 
     def want_frame(self) -> Frame | None:
         """Ask the parent for its newest frame and wait for it; None when stopping."""
-        self.conn.send((WANT, None))
+        self.conn.send(Want())
         with self._arrived:
             while self._frame is None and not self.stopping.is_set():
                 self._arrived.wait(0.5)
@@ -159,12 +163,12 @@ class _Inbox:
     def phase(self, name: str) -> None:
         """Tell the parent that phase `name` starts and wait for its go-ahead (it may hold there)."""
         self._go.clear()
-        self.conn.send((PHASE, name))
+        self.conn.send(Phase(name))
         self._go.wait(PHASE_WAIT_S)
 
     @contextlib.contextmanager
     def abandonable(self) -> Iterator[None]:
-        """A `SHORTEN` before or inside this block raises `Abandoned` (at once, or at the next bytecode)."""
+        """A `Shorten` before or inside this block raises `Abandoned` (at once, or at the next bytecode)."""
         self._abandonable = True
         try:
             if self.shorten.is_set():
@@ -218,7 +222,7 @@ def _child_main(conn: Any, job: KeyframeJob, parent: int) -> None:
     try:
         backend = job.build()
         inbox = _Inbox(conn)
-        conn.send((READY, None))
+        conn.send(Ready())
         while not inbox.stopping.is_set():
             if backend.wants_frame(inbox.urgent):
                 frame = inbox.want_frame()
@@ -226,15 +230,15 @@ def _child_main(conn: Any, job: KeyframeJob, parent: int) -> None:
             else:
                 snapshot = backend.run_deferred()
             if snapshot is not None:
-                conn.send((UPDATE, snapshot))
-        conn.send((FINISHED, job.finish(backend, inbox.stop_info, inbox)))
+                conn.send(Update(snapshot))
+        conn.send(Finished(job.finish(backend, inbox.stop_info, inbox)))
     except Exception as err:  # handed to the parent, which owns error reporting
         if not isinstance(err, VistaEdgeError):
             traceback.print_exc()  # a bug: keep its traceback
         try:
-            conn.send((ERROR, err))
+            conn.send(Failed(err))
         except (pickle.PicklingError, TypeError, AttributeError):
-            conn.send((ERROR, RuntimeError(f"keyframe process failed: {err!r}")))
+            conn.send(Failed(RuntimeError(f"keyframe process failed: {err!r}")))
     # An abandoned PGO may still run in its worker thread: nobody needs it, do not wait for it.
     for stream in (sys.stdout, sys.stderr):
         with contextlib.suppress(OSError, ValueError):
@@ -276,36 +280,37 @@ class KeyframeProcess:
         threading.Thread(target=self._read_loop, name="keyframe-results", daemon=True).start()
         threading.Thread(target=self._send_loop, name="keyframe-frames", daemon=True).start()
 
-    def _send(self, message: tuple[str, Any]) -> None:
+    def _send(self, message: ToChild) -> None:
         with self._send_lock:
             self._conn.send(message)
 
     def _read_loop(self) -> None:
         while True:
             try:
-                kind, payload = self._conn.recv()
+                message: ToParent = self._conn.recv()
             except (EOFError, OSError):
                 died = self._death()
                 with self._lock:
                     if self._finished is None and self._error is None:
                         self._error = died
                 break
-            if kind == FINISHED:
-                self._finished = payload
+            if isinstance(message, Finished):
+                self._finished = message.result
                 break
-            if kind == ERROR:
+            if isinstance(message, Failed):
                 with self._lock:
-                    self._error = payload
+                    self._error = message.error
                 break
             with self._lock:
-                if kind == UPDATE:
-                    self._updates.append(payload)
-                elif kind == WANT:
-                    self._wanted = True
-                elif kind == READY:
-                    self._ready.set()
-                elif kind == PHASE:
-                    self._phases.append(payload)
+                match message:
+                    case Update(snapshot):
+                        self._updates.append(snapshot)
+                    case Want():
+                        self._wanted = True
+                    case Ready():
+                        self._ready.set()
+                    case Phase(name):
+                        self._phases.append(name)
                 self._wake.notify_all()
         self._ready.set()
         self._done.set()
@@ -334,9 +339,9 @@ class KeyframeProcess:
                     self.sent += 1
             try:
                 if urgent is not None:
-                    self._send((URGENT, urgent))
+                    self._send(Urgent(urgent))
                 if frame is not None:
-                    self._send((FRAME, frame))
+                    self._send(FrameOffer(frame))
             except (BrokenPipeError, OSError):
                 return  # the child is gone; the reader reports it
 
@@ -389,7 +394,7 @@ class KeyframeProcess:
             return
         self._shortened = True
         with contextlib.suppress(BrokenPipeError, OSError):
-            self._send((SHORTEN, None))
+            self._send(Shorten())
 
     def stop(
         self,
@@ -409,7 +414,7 @@ class KeyframeProcess:
             failed = self._error
         if failed is None and self._process.is_alive():
             with contextlib.suppress(BrokenPipeError, OSError):
-                self._send((STOP, info))
+                self._send(Stop(info))
             deadline = time.monotonic() + timeout_s
             while not self._done.is_set() and time.monotonic() < deadline:
                 if shorten_when is not None and shorten_when():
@@ -423,7 +428,7 @@ class KeyframeProcess:
                     if shorten_when is not None and shorten_when():
                         self.shorten()  # before the go-ahead: the child sees it when it goes on
                     with contextlib.suppress(BrokenPipeError, OSError):
-                        self._send((GO, None))
+                        self._send(Go())
         self._process.join(timeout=5.0)
         if self._process.is_alive():
             self._process.kill()  # it ignores SIGTERM (see the module docstring)
