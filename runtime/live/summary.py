@@ -54,6 +54,8 @@ def live_summary(loop: LiveLoop, source: Any, wall_s: float, stopped_by: str | N
             "sessions": loop.tracker.odometry.session,
             "restarts": loop.tracker.odometry.restarts,
             "relocalisations": loop.tracker.odometry.relocalisations,
+            "bridged_losses": loop.tracker.odometry.bridged,
+            "starts_from_keyframe_depth": loop.tracker.depth_starts,
         },
         "keyframe_switches": stats.keyframe_switches,
         "keyframes": stats.keyframes,

@@ -6,7 +6,9 @@ three things, none of which the odometry depends on to keep going:
 
 - its intrinsics (mapped to the working image) let the odometry start, once;
 - its depth at the tracks of its own frame, converted to odometry units, gives points to the
-  tracks that had none (a turn on the spot), and starts the odometry when it has not started;
+  tracks that had none (a turn on the spot); it starts the odometry when it has not started,
+  and starts it afresh when the current session has no alignment and this keyframe's frame is
+  not in it (after a loss: the keyframe is the fastest way back to metres);
 - its pose and that depth give an alignment sample, if its pass is trusted (pose confidence at
   least the official `rel_pose_thres`, 0.75): a weak pass does not correct.
 
@@ -53,6 +55,7 @@ class LiveTracker:
         self.anchors: OrderedDict[int, KeyframeAnchor] = OrderedDict()
         self.refused: dict[int, str] = {}
         self.untrusted = 0  # keyframes whose weak pass did not correct
+        self.depth_starts = 0  # odometry sessions started from a keyframe's depth
         self.mapping: ViewMapping | None = None
         self.newest: int | None = None
         self._last_pose: np.ndarray | None = None
@@ -103,12 +106,17 @@ class LiveTracker:
         view_depth = self._depth_at(anchor, record)
         pass_scale = float(np.cbrt(np.linalg.det(anchor.world_T_cam[:3, :3])))
         world_depth = view_depth * pass_scale
-        if not vo.started:
+        aligned = self.alignment.world_T_vo is not None and self.alignment.session() == vo.session
+        unreachable = record.cam_T_world is None or record.session != vo.session
+        if not vo.started or (unreachable and not aligned):
+            # nothing to align the current session with this keyframe: start one from its depth
+            # (its frame's tracks that are still alive), aligned by this keyframe from the start
             if vo.start_from_depth(record, world_depth):
-                start = vo.history[record.capture_ns]
-                self._sample(anchor, FrameRecord(start.capture_ns, np.eye(4), vo.session, record.ids, record.uv), 1.0)
+                self.depth_starts += 1
+                start = FrameRecord(record.capture_ns, np.eye(4), vo.session, record.ids, record.uv)
+                self._sample(anchor, start, 1.0)
             return
-        if record.cam_T_world is None or record.session != vo.session:
+        if unreachable:
             return
         ratio = depth_ratio(world_depth, self._vo_depth(record))
         if ratio is None:
