@@ -73,6 +73,7 @@ def run(folder: str, every: int, latency: int, frames: int | None = None) -> dic
         "scale": float(fit.scale) if fit else float("nan"),
         "ms": (float(np.median(ms)), float(np.percentile(ms, 99))),
         "restarts": tracker.odometry.restarts,
+        "keyframes": tracker.odometry.keyframes_made,
         "stages_ms": {name: 1e3 * tracker.odometry.timer.seconds(name) / count for name in STAGES},
     }
 
@@ -96,15 +97,15 @@ def main() -> None:
         return
     print(f"{args.flight}: a keyframe every {args.every} frames, exact poses; tracker alone")
     print(
-        "| anchor latency (frames / ms) | tracked | ATE m | tracker CPU ms (median / p99) | restarts | "
+        "| anchor latency (frames / ms) | tracked | ATE m | tracker CPU ms (median / p99) | restarts | odometry keyframes | "
         "CPU ms per frame: LK / PnP / keyframe / of it BA |"
     )
-    print("|---:|---:|---:|---:|---:|---:|")
+    print("|---:|---:|---:|---:|---:|---:|---:|")
     for latency in (int(v) for v in args.latencies.split(",")):
         r = run(folder, args.every, latency)
         print(
             f"| {latency} / {latency * 1000 / 30:.0f} | {100 * r['tracked']:.1f} % | {r['ate']:.3f} | "
-            f"{r['ms'][0]:.1f} / {r['ms'][1]:.1f} | {r['restarts']} | "
+            f"{r['ms'][0]:.1f} / {r['ms'][1]:.1f} | {r['restarts']} | {r['keyframes']} | "
             + " / ".join(f"{r['stages_ms'][name]:.1f}" for name in STAGES)
             + " |",
             flush=True,

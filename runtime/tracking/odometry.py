@@ -51,12 +51,12 @@ class OdometryParams:
     bundle: BundleParams = field(default_factory=lambda: BundleParams(iterations=3))
     window: int = 5  # keyframes in the bundle adjustment
     fixed: int = 2  # oldest window keyframes held fixed (gauge and scale)
-    keyframe_min_frames: int = 3
+    keyframe_min_frames: int = 4
     keyframe_max_frames: int = 10
-    keyframe_points_ratio: float = 0.6  # fewer tracked points than this share of the last keyframe's: a keyframe
-    keyframe_flow_px: float = 20.0  # median track motion since the last keyframe beyond this: a keyframe
+    keyframe_points_ratio: float = 0.5  # fewer tracked points than this share of the last keyframe's: a keyframe
+    keyframe_flow_px: float = 30.0  # median track motion since the last keyframe beyond this: a keyframe
     thin_points: int = 60  # fewer points than this: long-lived tracks join at the median depth
-    drop_px: float = 6.0  # a track this far off the solved pose is a bad track: it ends
+    drop_px: float = 4.0  # a track this far off the solved pose is a bad track: it ends
     cull_px: float = 3.0  # after the bundle adjustment, a point this far off in any keyframe leaves
     history_frames: int = 150  # frame records kept for late keyframes (5 s at 30 Hz)
     relocalise_every: int = 3
@@ -126,10 +126,11 @@ class Odometry:
         predicted = self._predict(capture_ns)
         if self._prev is not None:
             start = self._predicted_pixels(predicted)
+            check = None if self.map is None else ~self.map.lookup(self._tracks.ids)[0]  # PnP checks the rest
             with self.timer.stage("lk"):
-                followed = self._tracker.follow(self._prev, grey, self._tracks, start)
+                followed = self._tracker.follow(self._prev, grey, self._tracks, start, check)
                 if start is not None and len(followed) < 0.6 * len(self._tracks):  # the prediction was wrong
-                    plain = self._tracker.follow(self._prev, grey, self._tracks, None)
+                    plain = self._tracker.follow(self._prev, grey, self._tracks, None, check)
                     followed = plain if len(plain) > len(followed) else followed
                 self._tracks = followed
         self._prev = grey
@@ -183,7 +184,7 @@ class Odometry:
             return True
         last = self.map.keyframes[-1]
         common, at_kf, now = np.intersect1d(last.ids, self._tracks.ids, return_indices=True)
-        if len(common) < 0.5 * len(last.ids):
+        if len(common) < 0.4 * len(last.ids):
             return True
         return float(np.median(np.linalg.norm(self._tracks.uv[now] - last.uv[at_kf], axis=1))) > p.keyframe_flow_px
 

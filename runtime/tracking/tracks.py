@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
 
 @dataclass(frozen=True)
@@ -61,8 +62,20 @@ class Tracker2D:
             "criteria": (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 10, 0.03),
         }
 
-    def follow(self, previous: np.ndarray, grey: np.ndarray, tracks: Tracks, start: np.ndarray | None = None) -> Tracks:
-        """`tracks` of `previous` found in `grey`, forward-backward checked; `start`: predicted pixels."""
+    def follow(
+        self,
+        previous: np.ndarray,
+        grey: np.ndarray,
+        tracks: Tracks,
+        start: np.ndarray | None = None,
+        check: np.ndarray | None = None,
+    ) -> Tracks:
+        """`tracks` of `previous` found in `grey`; `start`: predicted pixels.
+
+        The tracks in `check` (default: all) are forward-backward checked; the caller may leave
+        out tracks it checks otherwise (a PnP residual checks tracks with points, at half the
+        LK cost).
+        """
         if not len(tracks):
             return tracks
         points = tracks.uv.reshape(-1, 1, 2).astype(np.float32)
@@ -70,11 +83,16 @@ class Tracker2D:
         if start is not None:
             flags, guess = cv2.OPTFLOW_USE_INITIAL_FLOW, start.reshape(-1, 1, 2).astype(np.float32).copy()
         forward, status, _ = cv2.calcOpticalFlowPyrLK(previous, grey, points, guess, flags=flags, **self._lk)
-        # backward from where forward landed (not from the answer): a wrong match does not come back
-        backward, status_back, _ = cv2.calcOpticalFlowPyrLK(grey, previous, forward, None, **self._lk)
         forward = forward.reshape(-1, 2)
-        error = np.linalg.norm(backward.reshape(-1, 2) - tracks.uv, axis=1)
-        keep = (status.ravel() == 1) & (status_back.ravel() == 1) & (error < self.params.forward_backward_px)
+        keep = status.ravel() == 1
+        checked = np.flatnonzero(np.ones(len(tracks), bool) if check is None else check)
+        if len(checked):
+            # backward from where forward landed (not from the answer): a wrong match does not come back
+            back, status_back, _ = cv2.calcOpticalFlowPyrLK(
+                grey, previous, forward[checked].reshape(-1, 1, 2), None, **self._lk
+            )
+            error = np.linalg.norm(back.reshape(-1, 2) - tracks.uv[checked], axis=1)
+            keep[checked] &= (status_back.ravel() == 1) & (error < self.params.forward_backward_px)
         keep &= self._inside(forward, grey.shape)
         return Tracks(tracks.ids[keep], forward[keep])
 
@@ -86,13 +104,19 @@ class Tracker2D:
         cell_w, cell_h = width / cols, height / rows
         cell = self._cells(tracks.uv, cell_w, cell_h, cols, rows)
         count = np.bincount(cell, minlength=cols * rows) if len(cell) else np.zeros(cols * rows, int)
-        if np.all(count >= p.per_cell):
+        wanting = count < p.per_cell
+        if not wanting.any():
             return tracks
+        # detect only in the cells that want corners (a mask of whole cells: no per-track drawing)
+        row_of = np.minimum((np.arange(height) // cell_h).astype(int), rows - 1)
+        col_of = np.minimum((np.arange(width) // cell_w).astype(int), cols - 1)
+        mask = wanting.reshape(rows, cols)[row_of[:, None], col_of[None, :]].astype(np.uint8) * 255
         corners = cv2.goodFeaturesToTrack(
             grey,
-            maxCorners=4 * p.per_cell * cols * rows,
+            maxCorners=4 * p.per_cell * int(wanting.sum()),
             qualityLevel=p.quality_level,
             minDistance=p.min_distance_px,
+            mask=mask,
             blockSize=5,
         )
         if corners is None:
@@ -100,8 +124,8 @@ class Tracker2D:
         uv = corners.reshape(-1, 2).astype(np.float32)
         uv = uv[self._inside(uv, grey.shape)]
         if len(tracks) and len(uv):  # away from existing tracks
-            d2 = ((uv[:, None, :] - tracks.uv[None, :, :]) ** 2).sum(axis=2).min(axis=1)
-            uv = uv[d2 >= p.min_distance_px**2]
+            nearest, _ = cKDTree(tracks.uv).query(uv, distance_upper_bound=p.min_distance_px)
+            uv = uv[np.isinf(nearest)]
         if not len(uv):
             return tracks
         new_cell = self._cells(uv, cell_w, cell_h, cols, rows)
