@@ -151,7 +151,10 @@ def row(flight: str, cost: NetworkCost, s: dict) -> str:
         f"{s['tracked_pose_rate_hz']:.1f} | {fmt(s['tracked_latency_ms_median'], '.1f')} / "
         f"{fmt(s['tracked_latency_ms_p99'], '.1f')} | {fmt(s['anchor_latency_ms_median'], '.0f')} / "
         f"{fmt(s['anchor_latency_ms_p99'], '.0f')} | {fmt(stream, '.3f')} | {fmt(keyframes, '.3f')} | "
-        f"{fmt(ratio, '.2f')} | {s['keyframes']} |"
+        f"{fmt(ratio, '.2f')} | {s['keyframes']} | {fmt(s['frame_step_ms_median'], '.1f')} / "
+        f"{fmt(s['frame_step_ms_p99'], '.1f')} | "
+        + " / ".join(f"{s['tracker_stage_ms_per_frame'][k]:.1f}" for k in ("lk", "pnp", "keyframe", "bundle"))
+        + " |"
     )
 
 
@@ -185,9 +188,10 @@ def main() -> None:
         )
     print(
         "| flight | network cost | frames | tracked | tracked Hz | tracked latency ms (median / p99) | "
-        "anchor latency ms (median / p99) | stream ATE m | keyframe ATE m | stream / keyframe | keyframes |"
+        "anchor latency ms (median / p99) | stream ATE m | keyframe ATE m | stream / keyframe | keyframes | "
+        "frame loop ms (median / p99) | tracker ms per frame: LK / PnP / keyframe / of it BA |"
     )
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for flight, name in runs:

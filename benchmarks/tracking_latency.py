@@ -97,8 +97,8 @@ def main() -> None:
         return
     print(f"{args.flight}: a keyframe every {args.every} frames, exact poses; tracker alone")
     print(
-        "| anchor latency (frames / ms) | tracked | ATE m | tracker CPU ms (median / p99) | restarts | odometry keyframes | "
-        "CPU ms per frame: LK / PnP / keyframe / of it BA |"
+        "| anchor latency (frames / ms) | tracked | ATE m | tracker CPU ms (median / p99) | restarts | "
+        "odometry keyframes | CPU ms per frame: LK / PnP / keyframe / of it BA |"
     )
     print("|---:|---:|---:|---:|---:|---:|---:|")
     for latency in (int(v) for v in args.latencies.split(",")):

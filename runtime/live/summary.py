@@ -69,6 +69,10 @@ def live_summary(loop: LiveLoop, source: Any, wall_s: float, stopped_by: str | N
         "implausible_frames": loop.stream.implausible,
         "metric_scale": loop.metric.value,
         "levelled_from": loop.levelled_from,
+        "tracker_stage_ms_per_frame": {  # wall time of the odometry's stages, over every frame
+            name: 1e3 * loop.tracker.odometry.timer.seconds(name) / max(stats.frames, 1)
+            for name in ("lk", "pnp", "keyframe", "bundle")
+        },
         "frame_step_ms_median": stats.step.ms(50),
         "frame_step_ms_p99": stats.step.ms(99),
         "wall_seconds": wall_s,
