@@ -20,6 +20,7 @@ from typing import Any
 from runtime.builds import check_single_build
 from runtime.inputs import choose_providers, open_frontend, open_source, provider_choice
 from runtime.live.options import add_live_arguments, wants_live
+from runtime.ros_options import add_ros_arguments, check_ros_options
 from runtime.run_config import (
     DEFAULT_OUTPUT,
     ParserDefault,
@@ -31,6 +32,7 @@ from runtime.run_config import (
 )
 from runtime.run_summary import run_summary
 from runtime.viz.options import add_viz_argument, remove_earlier_recording, viz_options
+from vista_edge.errors import InputError, OutputError
 from vista_edge.output_folder import prepare_output_folder
 from vista_edge.phases import announce
 from vista_edge.stop import Abandoned, stop_signals
@@ -52,6 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
     inputs.add_argument("--video", metavar="FILE", help="a video file (MP4, AVI …)")
     inputs.add_argument("--tum", metavar="DIR", help="a TUM RGB-D sequence folder (rgb.txt)")
     inputs.add_argument("--euroc", metavar="DIR", help="a EuRoC MAV sequence folder (mav0/cam0)")
+    add_ros_arguments(parser, inputs)
     parser.add_argument(
         "-o",
         "--output",
@@ -139,9 +142,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         parse_address(args.frontend)  # a bad address is one line before anything opens
     viz = viz_options(args, config)  # a bad --viz or rerun_* key: one line before anything opens
+    check_ros_options(args)
     announce(PROGRAM, "start")
     remove_earlier_recording(viz, args.overwrite)
     prepare_output_folder(args.output, overwrite=args.overwrite)
+    if args.ros2_bag:
+        from runtime.outputs.ros2_bag import check_bag_target
+
+        check_bag_target(args.ros2_bag, overwrite=args.overwrite)  # before the input opens
     from runtime.viz.logger import start_viz
 
     viewer = start_viz(viz, config.point_conf_thres)  # ports and files open here; None: rerun never imported
@@ -155,9 +163,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 def run(args: argparse.Namespace, viz: Any = None) -> int:
     """The recorded run; returns 0, or 130 when a SIGINT stopped it."""
     from runtime.progress import ProgressLine
+    from runtime.sources.rosbag import input_error
     from runtime.viz.logger import end_viz
     from runtime.viz.recorded import RecordedViz
-    from vista_edge.outputs import collect_results, write_output_folder
     from vista_edge.sequence import SequenceRun
 
     signals = stop_signals()
@@ -168,6 +176,8 @@ def run(args: argparse.Namespace, viz: Any = None) -> int:
     total = source.expected_frames()
     progress = ProgressLine(total, enabled=not args.quiet)
     shown = RecordedViz(viz) if viz is not None else None
+    stamps_ns: dict[int, int] = {}  # frame index -> the source's exact timestamp (the ROS bag's stamps)
+    ros = recorded_ros(args, config, stamps_ns)
 
     def frames() -> Any:
         for frame in source:
@@ -175,6 +185,7 @@ def run(args: argparse.Namespace, viz: Any = None) -> int:
                 progress.close()
                 print(f"{PROGRAM}: {signals.first}: stopping, writing what was computed so far", file=sys.stderr)
                 return
+            stamps_ns[frame.seq] = frame.timestamp_ns
             yield frame.rgb, frame.timestamp_s
 
     def on_step(slam: Any, result: Any) -> None:
@@ -183,14 +194,46 @@ def run(args: argparse.Namespace, viz: Any = None) -> int:
         progress.update(slam, result)
         if shown is not None:
             shown.step(slam, result)
+        if ros is not None:
+            ros.step(slam, result)
 
     sequence = SequenceRun(frontend, config, frames, total_frames=total, on_step=on_step)
     start = time.perf_counter()
     try:
-        sequence.process_frames()
+        try:
+            sequence.process_frames()
+        finally:
+            source.close()
+        progress.close()
+        code = finish_run(args, sequence, source, signals, shown, ros, start)
     finally:
-        source.close()
-    progress.close()
+        if ros is not None:
+            ros.bag.close()  # the bag is complete whatever stopped the run
+    end_viz(viz, lambda: signals.requested)  # everything is written: a web viewer may stay up until Ctrl-C
+    failure = input_error(source) or (ros.bag.error if ros is not None else None)
+    if failure:
+        raise failure if isinstance(failure, InputError) else OutputError(failure)
+    return code
+
+
+def recorded_ros(args: argparse.Namespace, config: Any, stamps_ns: dict[int, int]) -> Any:
+    """The `--ros2-bag` writer of a recorded run (None without it); the bag is created here."""
+    if not getattr(args, "ros2_bag", None):
+        return None
+    from runtime.live.frames import parse_mounting
+    from runtime.outputs.ros2_bag import Ros2Bag
+    from runtime.outputs.ros_recorded import RecordedRos
+
+    mounting = parse_mounting(args.camera_mount, args.camera_lever_arm)
+    return RecordedRos(Ros2Bag(args.ros2_bag), mounting, config.point_conf_thres, stamps_ns)
+
+
+def finish_run(
+    args: argparse.Namespace, sequence: Any, source: Any, signals: Any, shown: Any, ros: Any, start: float
+) -> int:
+    """Final PGO, the output folder, the last lines, the view's and the bag's final map; the exit code."""
+    from vista_edge.outputs import collect_results, write_output_folder
+
     abandoned = final_pgo(sequence.slam)
     wall = time.perf_counter() - start
     slam = sequence.slam
@@ -213,11 +256,14 @@ def run(args: argparse.Namespace, viz: Any = None) -> int:
             from runtime.triton.report import remote_line
 
             print(f"{PROGRAM}: {remote_line(summary['remote'])}", file=sys.stderr)
-    code = signals.exit_code
+    skipped = getattr(source, "skipped_stamps", 0)
+    if skipped:
+        print(f"{PROGRAM}: warning: {skipped} frames skipped: their header stamp did not grow", file=sys.stderr)
+    if ros is not None:
+        ros.finish(slam)  # the optimised poses and the final map, once the outputs are safe
     if shown is not None:
         shown.finish(slam)  # the view's map snaps to the final poses, once the outputs are safe
-    end_viz(viz, lambda: signals.requested)  # everything is written: a web viewer may stay up until Ctrl-C
-    return code
+    return signals.exit_code
 
 
 def final_pgo(slam: Any) -> bool:

@@ -29,7 +29,13 @@ def open_source(args: argparse.Namespace) -> Any:
         return recorded.open_tum(args.tum)
     if args.euroc:
         return recorded.open_euroc(args.euroc)
-    raise InputError("no input given: use --images GLOB, --video FILE, --tum DIR or --euroc DIR (or a camera option)")
+    if getattr(args, "rosbag", None):
+        from runtime.sources.rosbag import open_rosbag
+
+        return open_rosbag(args.rosbag, args.image_topic, args.groundtruth_topic)
+    raise InputError(
+        "no input given: use --images GLOB, --video FILE, --tum DIR, --euroc DIR or --rosbag PATH (or a camera option)"
+    )
 
 
 def provider_choice(args: argparse.Namespace) -> Any:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from vista_edge.errors import ConfigError
 
 OAK = "oak"
-RECORDED_INPUTS = ("images", "video", "tum", "euroc")
+RECORDED_INPUTS = ("images", "video", "tum", "euroc", "rosbag")
 
 
 def add_live_arguments(parser: argparse.ArgumentParser) -> None:
@@ -23,7 +23,7 @@ def add_live_arguments(parser: argparse.ArgumentParser) -> None:
     live.add_argument("--camera-size", metavar="WxH", default="640x480", help="requested size (default 640x480)")
     live.add_argument("--camera-fps", metavar="HZ", type=float, default=30.0, help="requested rate (default 30)")
     live.add_argument(
-        "--realtime", action="store_true", help="replay --video/--images/--tum/--euroc at the recorded rate, dropping"
+        "--realtime", action="store_true", help="replay a recording (--tum, --rosbag …) at its rate, dropping"
     )
     live.add_argument("--realtime-speed", metavar="X", type=float, default=1.0, help="replay speed factor (default 1)")
     live.add_argument("--mavlink", metavar="LINK", help="/dev/ttyUSB0:921600, udpout:HOST:PORT or udpin:HOST:PORT")
