@@ -1,4 +1,5 @@
-"""`vista-edge`: run ViSTA-SLAM on recorded or live input, evaluate a trajectory, build a vocabulary, check the runtime.
+"""`vista-edge`: run ViSTA-SLAM on recorded or live input, evaluate a trajectory, build a vocabulary, check the
+runtime, inspect a ROS bag.
 
 Subcommands are dispatched on the first word so that `vista-edge --camera /dev/video0`
 (the main job) needs none. Parsing imports nothing heavy; each job imports its own
@@ -25,6 +26,10 @@ def _dispatch(argv: Sequence[str] | None) -> int:
         from runtime.cli_vocab import main as vocab_main
 
         return vocab_main(args[1:])
+    if args and args[0] == "bag":
+        from runtime.cli_bag import main as bag_main
+
+        return bag_main(args[1:])
     if args and args[0] == "doctor":
         from runtime.cli_doctor import main as doctor_main
 

@@ -14,12 +14,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from vista_edge.errors import OutputError
+from vista_edge.errors import InputError, OutputError
 from vista_edge.json_safe import finite
 from vista_edge.versions import add_version_argument, runtime_lines
 
 if TYPE_CHECKING:
     from vista_edge.evaluation import AteResult
+    from vista_edge.trajectory import Trajectory
 
 PROGRAM = "vista-edge eval"
 
@@ -30,7 +31,10 @@ def build_parser() -> argparse.ArgumentParser:
         description="ATE RMSE of a TUM trajectory against ground truth, after timestamp association and alignment.",
     )
     parser.add_argument(
-        "gt", type=Path, metavar="GROUNDTRUTH", help="reference trajectory, TUM format 'timestamp tx ty tz qx qy qz qw'"
+        "gt",
+        type=Path,
+        metavar="GROUNDTRUTH",
+        help="reference trajectory, TUM format 'timestamp tx ty tz qx qy qz qw', or a ROS bag with --groundtruth-topic",
     )
     parser.add_argument("est", type=Path, metavar="ESTIMATE", help="estimated trajectory, TUM format (evo's order)")
     parser.add_argument(
@@ -38,6 +42,11 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("sim3", "se3", "none"),
         default="sim3",
         help="sim3 (default, monocular: also fits scale), se3 (metric estimates) or none",
+    )
+    parser.add_argument(
+        "--groundtruth-topic",
+        metavar="TOPIC",
+        help="GROUNDTRUTH is a ROS 1 .bag or ROS 2 bag folder: its PoseStamped, Odometry or tf (/tf:CHILD) topic",
     )
     parser.add_argument(
         "--max-dt", type=float, default=0.01, help="max timestamp difference of a pair, seconds (default 0.01)"
@@ -63,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     warning = swapped_warning(args.gt, args.est)
     if warning is not None:
         print(f"{PROGRAM}: warning: {warning}", file=sys.stderr)
-    result = evaluate_ate(read_tum(args.est), read_tum(args.gt), align=args.align, max_dt=args.max_dt)
+    result = evaluate_ate(read_tum(args.est), reference(args), align=args.align, max_dt=args.max_dt)
     # the numbers first: a plot that cannot be written must not cost them
     if args.json:
         print(json.dumps(finite(result.summary()), allow_nan=False), flush=True)
@@ -83,6 +92,19 @@ def run(args: argparse.Namespace) -> int:
     if not args.json:
         print(f"plot: {plot_path}")
     return 0
+
+
+def reference(args: argparse.Namespace) -> Trajectory:
+    """The ground truth: a TUM file, or a bag's `--groundtruth-topic`."""
+    if args.groundtruth_topic:
+        from runtime.sources.ros_groundtruth import read_groundtruth
+
+        return read_groundtruth(args.gt, args.groundtruth_topic)
+    if args.gt.is_dir() or args.gt.suffix == ".bag":
+        raise InputError(f"{args.gt} is a ROS bag: name its ground-truth topic with --groundtruth-topic TOPIC")
+    from vista_edge.formats import read_tum
+
+    return read_tum(args.gt)
 
 
 def plot_target(requested: Path | None, default: Path) -> Path:

@@ -44,6 +44,7 @@ from runtime.live.scale import MetricScale
 from runtime.live.summary import evaluate_stream, live_summary, write_live_summary
 from runtime.live.worker import KeyframeProcess
 from runtime.outputs.sample import close_all
+from runtime.sources.rosbag import input_error
 from vista_edge.errors import ConfigError, KeyframeProcessError, OutputError
 from vista_edge.phases import announce
 from vista_edge.staging import remove_stale_staging
@@ -143,7 +144,7 @@ def run_frames(
 
 
 def link_label(sink: Any) -> str:
-    return "mavlink" if hasattr(sink, "state") else "udp_json"
+    return getattr(sink, "label", "mavlink" if hasattr(sink, "state") else "udp_json")
 
 
 def print_latency(sinks: list[Any]) -> None:
@@ -186,9 +187,10 @@ def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str
     options = live_options(args)
     mounting = parse_mounting(options.mount, options.lever_arm)
     output = Path(args.output)
+    ros = open_live_ros(args, mounting)  # the bag is created before the model loads (a bad path fails here)
     # Start the keyframe process first: it loads the model meanwhile; a missing camera below
-    # still fails at once (and ends it).
-    worker = KeyframeProcess(make_job(args, frontend_factory, viz=viz is not None))
+    # still fails at once (and ends it). The view and the ROS output need the snapshots' detail.
+    worker = KeyframeProcess(make_job(args, frontend_factory, viz=viz is not None or ros is not None))
     shown = None
     if viz is not None:
         from runtime.viz.live import LiveViz
@@ -202,12 +204,15 @@ def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str
     try:
         source = open_live_source(options, args)
         sinks, mavlink = open_sinks(options)
+        if ros is not None:
+            sinks.append(ros)
         worker.wait_ready(lambda: signals.requested)  # the model loads before the camera starts
         pose_log = PoseLog(output)
         # Without a scale source, SLAM units (allowed for non-FC consumers or with --allow-unscaled).
         fixed = options.scale if options.scale is not None else (None if options.has_scale_source else 1.0)
+        keyframes = worker if shown is None else shown.watch(worker)
         loop = LiveLoop(
-            worker if shown is None else shown.watch(worker),
+            keyframes if ros is None else ros.watch(keyframes),
             sinks,
             mounting,
             MetricScale(fixed=fixed),
@@ -215,6 +220,8 @@ def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str
             rangefinder_scale=options.rangefinder_scale,
             pose_log=pose_log,
         )
+        if ros is not None:
+            ros.follow(lambda: (loop.local_frame, loop.metric.value))  # the odometry's map, once tracking set it
         if mavlink is not None:
             wait_for_attitude(mavlink, options.level_wait_s, lambda: signals.requested)
         close_on_stop(source, signals, watching)
@@ -226,6 +233,8 @@ def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str
         if signals.requested:
             print(f"{PROGRAM}: {signals.first}: stopping, writing what was computed so far", file=sys.stderr)
         pose_log.close()  # the live poses reach the disk before the pipeline's large files
+        if ros is not None:
+            ros.close()  # so does the ROS 2 bag, complete
         summary = live_summary(loop, source, wall, signals.first, worker)
         info = {"wall_seconds": wall, "interrupted": signals.first is not None, "live": dict(summary)}
         summary.update(keyframe_process=None, final_pgo_abandoned=None, pipeline_write_error=None, loop_retrieval=None)
@@ -249,6 +258,8 @@ def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str
             worker.abort()  # an error already propagates: no full PGO, no pipeline files
         remove_stale_staging(output)  # what a killed keyframe process left beside the folder
         close_all(sinks)
+        if ros is not None and ros not in sinks:
+            ros.close()
         if pose_log is not None:
             pose_log.close()
     if finished["final_pgo_abandoned"]:
@@ -274,10 +285,26 @@ def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str
         from runtime.viz.logger import end_viz
 
         end_viz(viz, lambda: signals.requested)  # a web viewer may stay up until Ctrl-C
+    broken = input_error(source)  # a bag that broke off: its frames ended there, everything is written
     failures = [text for text in (pose_log_failure(pose_log), finished["write_error"], summary_error) if text]
+    if ros is not None and ros.writer.error:
+        failures.append(ros.writer.error)
     if failures:
-        raise OutputError("; ".join(failures))
+        raise OutputError("; ".join([str(broken)] * (broken is not None) + failures))
+    if broken is not None:
+        raise broken
     return signals.exit_code
+
+
+def open_live_ros(args: argparse.Namespace, mounting: Any) -> Any:
+    """The `--ros2-bag` sink of a live run (None without it): odometry, tf, clouds, keyframe poses."""
+    if not getattr(args, "ros2_bag", None):
+        return None
+    from runtime.outputs.ros2_bag import QueuedBag, Ros2Bag
+    from runtime.outputs.ros_live import LiveRos
+    from runtime.run_config import run_config
+
+    return LiveRos(QueuedBag(Ros2Bag(args.ros2_bag)), mounting, run_config(args).point_conf_thres)
 
 
 def link_summaries(sinks: list[Any]) -> dict:

@@ -78,14 +78,23 @@ def live_summary(loop: LiveLoop, source: Any, wall_s: float, stopped_by: str | N
 
 def evaluate_stream(args: argparse.Namespace, output: Path) -> dict | None:
     """ATE (m, Sim(3)-aligned) of the tracked stream and the keyframes against the recording's ground truth."""
-    folder = getattr(args, "tum", None)
-    truth = Path(folder) / "groundtruth.txt" if folder else None
-    if truth is None or not truth.is_file():
-        return None
     from vista_edge.evaluation import evaluate_ate
     from vista_edge.formats.tum import read_tum
 
-    reference = read_tum(truth)
+    folder = getattr(args, "tum", None)
+    truth = Path(folder) / "groundtruth.txt" if folder else None
+    if getattr(args, "rosbag", None) and getattr(args, "groundtruth_topic", None):
+        from runtime.sources.ros_groundtruth import read_groundtruth
+
+        truth = f"{args.rosbag}:{args.groundtruth_topic}"
+        try:
+            reference = read_groundtruth(args.rosbag, args.groundtruth_topic)
+        except VistaEdgeError as err:  # checked at the start; a bag that breaks off later still has a summary
+            return {"groundtruth": truth, "error": str(err)}
+    elif truth is None or not truth.is_file():
+        return None
+    else:
+        reference = read_tum(truth)
     result: dict[str, Any] = {"groundtruth": str(truth)}
     for key, name in (("stream", "live_poses.tum"), ("keyframes", "trajectory_tum.txt")):
         try:

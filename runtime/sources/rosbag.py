@@ -55,7 +55,10 @@ def open_reader(path: str | Path, option: str = "--rosbag") -> Any:
         reader = highlevel.AnyReader([bag])
         reader.open()
     except (highlevel.AnyReaderError, OSError, ValueError, KeyError) as err:
-        raise InputError(f"{option} {bag}: cannot read the bag ({describe(err)}): it is damaged or truncated") from None
+        raise InputError(
+            f"{option} {bag}: cannot read the bag ({describe(err)}): it is damaged or truncated; copy it again "
+            "(or repair it: rosbag reindex for ROS 1, mcap recover for MCAP)"
+        ) from None
     if reader.message_count == 0:
         reader.close()
         raise InputError(f"{option} {bag}: the bag holds no messages: record the camera topic first")
