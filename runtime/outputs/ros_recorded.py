@@ -2,8 +2,9 @@
 
 Per keyframe, once it has a node (keyframe 0 gets one from keyframe 1's pass): `nav_msgs/Odometry`
 and `/tf` (map -> odom -> base_link) at its pose then, stamped with its frame's timestamp, and its
-point cloud (best node's maps then, in `map`). After every pose-graph run merged into the run, and
-after the final PGO: a `PoseArray` of every keyframe's optimised pose. At the end, the final map on
+point cloud (best node's maps then, in `map`). After every pose-graph run (a keyframe step that
+ran one, or merged a background one) and after the final PGO: a `PoseArray` of every keyframe's
+optimised pose. At the end, the final map on
 `/vista/map/cloud`: every keyframe's cloud with its final maps and pose, the output folder's
 `pointcloud.ply` thinned the same way. `/tf_static` holds `base_link -> camera_optical_frame`.
 
@@ -73,19 +74,23 @@ class RecordedRos:
         self._written = 0
         self._map: MapFrame | None = None
         self._last_ns = 0
+        self._pgo_runs = 0
 
     def step(self, slam: Any, result: Any) -> None:
         if slam is not self._slam:  # a stride restart: a new pipeline from the first frame
-            self._slam, self._written, self._map = slam, 0, None
+            self._slam, self._written, self._map, self._pgo_runs = slam, 0, None, 0
         if result.is_keyframe:
             self._new_keyframes(slam)
-        if result.optimized:
-            self._poses(slam)
+        if result.is_keyframe or result.optimized:  # a recorded run's PGOs run in keyframe steps
+            runs = slam.stats().pgo_runs
+            if runs != self._pgo_runs:
+                self._pgo_runs = runs
+                self._poses(slam)
 
     def finish(self, slam: Any) -> None:
         """After the final PGO: remaining keyframes, the optimised poses and the final map."""
         if slam is not self._slam:
-            self._slam, self._written, self._map = slam, 0, None
+            self._slam, self._written, self._map, self._pgo_runs = slam, 0, None, 0
         self._new_keyframes(slam)
         if self._map is None:
             return
