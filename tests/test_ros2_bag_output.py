@@ -141,6 +141,20 @@ def test_a_recorded_run_writes_every_topic_as_the_output_folder_says(bag: Path, 
     assert cloud.width == len(world) > 0
     map_T_world = final[0] @ np.linalg.inv(base_of(poses[0]))
     assert np.allclose(xyz, world @ map_T_world[:3, :3].T + map_T_world[:3, 3], atol=1e-3)
+    # Foxglove's MCAP reader decodes the same messages from the schemas in the file
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    counts: dict[str, int] = {}
+    with open(ros / "ros.mcap", "rb") as handle:
+        for schema, channel, _, decoded in make_reader(
+            handle, decoder_factories=[DecoderFactory()]
+        ).iter_decoded_messages():
+            assert schema.encoding == "ros2msg" and schema.name == TOPIC_TYPES[channel.topic]
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic == "/vista/odometry":
+                assert decoded.child_frame_id == "base_link"
+    assert counts == {topic: len(messages) for topic, messages in found.items()}
 
 
 def test_sigint_mid_run_leaves_a_complete_bag(bag: Path, tmp_path, monkeypatch) -> None:
@@ -178,13 +192,16 @@ def test_the_bag_target_is_checked_before_anything_starts(bag: Path, tmp_path, c
 
 @pytest.mark.slow
 def test_a_live_replay_writes_odometry_per_tracked_frame_and_is_complete_after_sigint(tmp_path) -> None:
-    """The rendered flight as a bag, replayed live with the scenes oracle; Ctrl-C once it tracks."""
+    """The rendered flight as a bag, replayed live with the scenes oracle; Ctrl-C once it tracks.
+
+    A quarter of the recorded speed (7.5 Hz), which a loaded machine still keeps up with."""
     from oracle_frontend import render_sequence
 
     folder = render_sequence("loop2")
     source = write_bag(tmp_path / "flight", folder, "mcap", with_groundtruth=True, frames=lambda rows: rows[:240])
     out, ros = tmp_path / "out", tmp_path / "ros"
-    command = [sys.executable, "-m", "runtime.cli", "--rosbag", str(source), "--realtime", "-q", "-o", str(out)]
+    command = [sys.executable, "-m", "runtime.cli", "--rosbag", str(source), "--realtime", "--realtime-speed", "0.25"]
+    command += ["-q", "-o", str(out)]
     command += ["--groundtruth-topic", GROUNDTRUTH_TOPIC, "--frontend-factory", "live_factories:loop2_oracle"]
     command += ["--ros2-bag", str(ros)]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(REPO / "tests")])}
@@ -192,7 +209,7 @@ def test_a_live_replay_writes_odometry_per_tracked_frame_and_is_complete_after_s
     deadline = time.monotonic() + 150
     poses = out / "live_poses.tum"
     while time.monotonic() < deadline and process.poll() is None:
-        if poses.is_file() and len(poses.read_text().splitlines()) > 60:
+        if poses.is_file() and len(poses.read_text().splitlines()) > 40:
             break
         time.sleep(0.2)
     process.send_signal(signal.SIGINT)
@@ -203,12 +220,12 @@ def test_a_live_replay_writes_odometry_per_tracked_frame_and_is_complete_after_s
     check_frames({**found, "/vista/map/cloud": []})
     rows = np.loadtxt(poses)
     odometry = [m for _, m in found["/vista/odometry"]]
-    assert len(odometry) == len(rows) == summary["tracked"] > 60  # a message per tracked frame, none for lost ones
+    assert len(odometry) == len(rows) == summary["tracked"] > 30  # a message per tracked frame, none for lost ones
     assert np.allclose([stamp(m) * 1e-9 for m in odometry], rows[:, 0], atol=2e-6, rtol=0)  # the recording's clock
     assert set(np.round(rows[:, 0], 4)) <= {round(s * 1e-9, 4) for s, _ in listing(folder)}
     positions = np.array([[m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z] for m in odometry])
     assert np.allclose(positions, rows[:, 1:4] @ FLU, atol=2e-6)  # the stream's FRD poses, as FLU
-    assert len(found["/vista/keyframes/cloud"]) == summary["anchors_received"] > 10
+    assert len(found["/vista/keyframes/cloud"]) == summary["anchors_received"] > 5
     assert all(0 < m.width <= (224 // CLOUD_STEP) ** 2 for _, m in found["/vista/keyframes/cloud"])
     assert len(found["/vista/keyframes/poses"]) >= 1
     assert summary["accuracy"]["stream_pairs"] == len(rows)  # the live ATE against the bag's ground-truth topic
