@@ -233,6 +233,14 @@ def test_bad_bags_are_one_line_and_exit_2(make, extra, fragment, short_tum: Path
     assert not (out / "summary.json").exists()  # refused before the model loaded
 
 
+def test_bag_info_of_a_missing_or_damaged_bag_is_one_line(short_tum: Path, tmp_path, capsys) -> None:
+    assert main(["bag", "info", str(tmp_path / "none")]) == 2
+    assert "no such file or folder" in capsys.readouterr().err
+    assert main(["bag", "info", str(truncated(write_bag(tmp_path / "b", short_tum, "mcap")))]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "damaged or truncated" in err[0]
+
+
 def test_topic_options_need_a_bag(capsys) -> None:
     assert main(["--tum", "x", "--image-topic", "/a", *RUN]) == 2
     assert "give the bag with --rosbag" in capsys.readouterr().err
