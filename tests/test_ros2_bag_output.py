@@ -183,6 +183,9 @@ def test_the_bag_target_is_checked_before_anything_starts(bag: Path, tmp_path, c
     argv = ["--rosbag", str(bag), "-o", str(tmp_path / "out"), "-q", "--ros2-bag"]
     assert main([*argv, str(taken), "--overwrite"]) == 2
     assert "it is not a bag: choose another path" in capsys.readouterr().err and (taken / "notes.txt").is_file()
+    (taken / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    assert main([*argv, str(taken)]) == 2
+    assert f"--ros2-bag {taken} exists: --overwrite replaces it" in capsys.readouterr().err
     assert main([*argv, str(tmp_path / "no" / "bag")]) == 2
     assert "does not exist: create it first" in capsys.readouterr().err
     assert main([*argv, str(bag)]) == 2
