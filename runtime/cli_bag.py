@@ -60,7 +60,8 @@ def info_lines(path: Path) -> list[str]:
     for topic in infos:
         rate = rates.get(topic.name)
         shown = f"{rate:7.2f} Hz" if rate is not None else " " * 10
-        use = "--image-topic" if topic.is_image else "--groundtruth-topic" if topic.msgtype in GROUNDTRUTH_TYPES else ""
+        trajectory = topic.msgtype in GROUNDTRUTH_TYPES and not topic.name.endswith("tf_static")
+        use = "--image-topic" if topic.is_image else "--groundtruth-topic" if trajectory else ""
         lines.append(
             f"  {topic.name:<{width}}  {topic.msgtype:<{type_width}}  {topic.count:>7}  {shown}  {use}".rstrip()
         )

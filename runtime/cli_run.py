@@ -209,6 +209,10 @@ def run(args: argparse.Namespace, viz: Any = None) -> int:
     finally:
         if ros is not None:
             ros.bag.close()  # the bag is complete whatever stopped the run
+    if ros is not None and not args.quiet:
+        from runtime.outputs.ros2_bag import bag_line
+
+        print(f"{PROGRAM}: {bag_line(ros.bag.path, ros.bag.counts)}", file=sys.stderr)
     end_viz(viz, lambda: signals.requested)  # everything is written: a web viewer may stay up until Ctrl-C
     failure = input_error(source) or (ros.bag.error if ros is not None else None)
     if failure:

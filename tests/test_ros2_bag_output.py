@@ -232,3 +232,5 @@ def test_a_live_replay_writes_odometry_per_tracked_frame_and_is_complete_after_s
     assert all(0 < m.width <= (224 // CLOUD_STEP) ** 2 for _, m in found["/vista/keyframes/cloud"])
     assert len(found["/vista/keyframes/poses"]) >= 1
     assert summary["accuracy"]["stream_pairs"] == len(rows)  # the live ATE against the bag's ground-truth topic
+    assert summary["ros2_bag"]["messages"] == {topic: len(messages) for topic, messages in found.items()}
+    assert summary["ros2_bag"]["dropped"] == 0 and summary["ros2_bag"]["error"] is None

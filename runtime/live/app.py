@@ -187,23 +187,24 @@ def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str
     options = live_options(args)
     mounting = parse_mounting(options.mount, options.lever_arm)
     output = Path(args.output)
-    ros = open_live_ros(args, mounting)  # the bag is created before the model loads (a bad path fails here)
     # Start the keyframe process first: it loads the model meanwhile; a missing camera below
     # still fails at once (and ends it). The view and the ROS output need the snapshots' detail.
-    worker = KeyframeProcess(make_job(args, frontend_factory, viz=viz is not None or ros is not None))
+    detail = viz is not None or bool(getattr(args, "ros2_bag", None))
+    worker = KeyframeProcess(make_job(args, frontend_factory, viz=detail))
     shown = None
     if viz is not None:
         from runtime.viz.live import LiveViz
 
         shown = LiveViz(viz)
     announce(PROGRAM, "model")
-    source = pose_log = None
+    source = pose_log = ros = None
     sinks: list[Any] = []
     finished = None
     watching = threading.Event()
     try:
         source = open_live_source(options, args)
         sinks, mavlink = open_sinks(options)
+        ros = open_live_ros(args, mounting)  # beside the sinks; its target was checked before anything started
         if ros is not None:
             sinks.append(ros)
         worker.wait_ready(lambda: signals.requested)  # the model loads before the camera starts
@@ -242,6 +243,7 @@ def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str
         summary["pose_log_error"] = pose_log.error
         summary["accuracy"] = None
         summary["keyframe_process_error"] = None if died is None else str(died)
+        summary["ros2_bag"] = None if ros is None else ros.report()
         early_error = try_write_summary(summary, output)  # kept if the disk is full after the pipeline
         if died is not None:
             raise died
@@ -281,6 +283,10 @@ def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str
         file=sys.stderr,
     )
     print_latency(sinks)
+    if ros is not None:
+        from runtime.outputs.ros2_bag import bag_line
+
+        print(f"{PROGRAM}: {bag_line(Path(args.ros2_bag), ros.writer.counts)}", file=sys.stderr)
     if viz is not None:
         from runtime.viz.logger import end_viz
 

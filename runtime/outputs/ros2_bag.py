@@ -98,6 +98,12 @@ class Ros2Bag:
             self.error = self.error or f"--ros2-bag {self.path}: closing failed ({err.strerror})"
 
 
+def bag_line(path: Path, counts: dict[str, int]) -> str:
+    """The run's last line about the bag: messages in all, per topic."""
+    topics = ", ".join(f"{count} {topic}" for topic, count in counts.items() if count)
+    return f"ros2 bag: {sum(counts.values())} messages ({topics or 'none'}) -> {path}/"
+
+
 class QueuedBag:
     """`Ros2Bag`'s interface with the work on a thread (see the module docstring)."""
 

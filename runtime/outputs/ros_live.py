@@ -174,6 +174,13 @@ class LiveRos:
             self.writer.write(POSES_TOPIC, stamp, self.messages.pose_array(stamp, poses))
             self._poses = None
 
+    def report(self) -> dict:
+        """For `live_summary.json`: the bag, its messages per topic, what a full queue dropped, a write error."""
+        writer = self.writer
+        path = getattr(getattr(writer, "bag", None), "path", None)
+        counts = dict(getattr(writer, "counts", {}))
+        return {"path": str(path), "messages": counts, "dropped": getattr(writer, "dropped", 0), "error": writer.error}
+
     def close(self) -> None:
         """What waited is written if the map frame exists (else tracking never started), then the bag is closed."""
         if not self._closed:
