@@ -212,7 +212,7 @@ def test_a_live_replay_writes_odometry_per_tracked_frame_and_is_complete_after_s
     deadline = time.monotonic() + 150
     poses = out / "live_poses.tum"
     while time.monotonic() < deadline and process.poll() is None:
-        if poses.is_file() and len(poses.read_text().splitlines()) > 40:
+        if poses.is_file() and len(poses.read_text().splitlines()) > 100:  # ~30 keyframes: windowed PGOs merged
             break
         time.sleep(0.2)
     process.send_signal(signal.SIGINT)
@@ -223,14 +223,14 @@ def test_a_live_replay_writes_odometry_per_tracked_frame_and_is_complete_after_s
     check_frames({**found, "/vista/map/cloud": []})
     rows = np.loadtxt(poses)
     odometry = [m for _, m in found["/vista/odometry"]]
-    assert len(odometry) == len(rows) == summary["tracked"] > 30  # a message per tracked frame, none for lost ones
+    assert len(odometry) == len(rows) == summary["tracked"] > 90  # a message per tracked frame, none for lost ones
     assert np.allclose([stamp(m) * 1e-9 for m in odometry], rows[:, 0], atol=2e-6, rtol=0)  # the recording's clock
     assert set(np.round(rows[:, 0], 4)) <= {round(s * 1e-9, 4) for s, _ in listing(folder)}
     positions = np.array([[m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z] for m in odometry])
     assert np.allclose(positions, rows[:, 1:4] @ FLU, atol=2e-6)  # the stream's FRD poses, as FLU
     assert len(found["/vista/keyframes/cloud"]) == summary["anchors_received"] > 5
     assert all(0 < m.width <= (224 // CLOUD_STEP) ** 2 for _, m in found["/vista/keyframes/cloud"])
-    assert len(found["/vista/keyframes/poses"]) >= 1
+    assert found["/vista/keyframes/poses"] and len(found["/vista/keyframes/poses"][-1][1].poses) >= 10
     assert summary["accuracy"]["stream_pairs"] == len(rows)  # the live ATE against the bag's ground-truth topic
     assert summary["ros2_bag"]["messages"] == {topic: len(messages) for topic, messages in found.items()}
     assert summary["ros2_bag"]["dropped"] == 0 and summary["ros2_bag"]["error"] is None

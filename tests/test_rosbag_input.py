@@ -8,6 +8,7 @@ as one line with exit 2 — a bag that breaks off mid-run keeps the folder of wh
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -244,3 +245,13 @@ def test_bag_info_of_a_missing_or_damaged_bag_is_one_line(short_tum: Path, tmp_p
 def test_topic_options_need_a_bag(capsys) -> None:
     assert main(["--tum", "x", "--image-topic", "/a", *RUN]) == 2
     assert "give the bag with --rosbag" in capsys.readouterr().err
+
+
+def test_without_the_ros_extra_both_options_name_the_install(short_tum: Path, tmp_path, monkeypatch, capsys) -> None:
+    bag = write_bag(tmp_path / "bag", short_tum, "mcap")
+    for name in ("rosbags", "rosbags.highlevel", "rosbags.rosbag2", "rosbags.typesys"):
+        monkeypatch.setitem(sys.modules, name, None)  # as if not installed: importing it raises ImportError
+    assert main(["--rosbag", str(bag), "-o", str(tmp_path / "a"), *RUN]) == 2
+    assert "needs the ros extra: pip install 'vista-edge[ros]'" in capsys.readouterr().err
+    assert main(["--tum", str(short_tum), "-o", str(tmp_path / "b"), "--ros2-bag", str(tmp_path / "r"), *RUN]) == 2
+    assert "--ros2-bag needs the ros extra: pip install 'vista-edge[ros]'" in capsys.readouterr().err
