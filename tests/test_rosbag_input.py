@@ -255,3 +255,14 @@ def test_without_the_ros_extra_both_options_name_the_install(short_tum: Path, tm
     assert "needs the ros extra: pip install 'vista-edge[ros]'" in capsys.readouterr().err
     assert main(["--tum", str(short_tum), "-o", str(tmp_path / "b"), "--ros2-bag", str(tmp_path / "r"), *RUN]) == 2
     assert "--ros2-bag needs the ros extra: pip install 'vista-edge[ros]'" in capsys.readouterr().err
+
+
+def test_a_frame_whose_stamp_does_not_grow_is_skipped_and_counted(short_tum: Path, tmp_path, capsys) -> None:
+    from runtime.sources.rosbag import RosbagSource
+
+    bag = write_bag(tmp_path / "bag", short_tum, "sqlite3", frames=lambda rows: [*rows[:5], rows[4], *rows[5:8]])
+    source = RosbagSource(bag)
+    stamps = [frame.timestamp_ns for frame in source]
+    assert stamps == [stamp for stamp, _ in listing(short_tum)[:8]] and source.skipped_stamps == 1
+    assert main(["--rosbag", str(bag), "-o", str(tmp_path / "out"), "--config", "tumrgbd"]) == 0
+    assert "warning: 1 frames skipped: their header stamp did not grow" in capsys.readouterr().err
