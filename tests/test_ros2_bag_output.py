@@ -201,7 +201,7 @@ def test_a_live_replay_writes_odometry_per_tracked_frame_and_is_complete_after_s
     from oracle_frontend import render_sequence
 
     folder = render_sequence("loop2")
-    source = write_bag(tmp_path / "flight", folder, "mcap", with_groundtruth=True, frames=lambda rows: rows[:240])
+    source = write_bag(tmp_path / "flight", folder, "mcap", with_groundtruth=True)
     out, ros = tmp_path / "out", tmp_path / "ros"
     command = [sys.executable, "-m", "runtime.cli", "--rosbag", str(source), "--realtime", "--realtime-speed", "0.25"]
     command += ["-q", "-o", str(out)]
@@ -209,10 +209,10 @@ def test_a_live_replay_writes_odometry_per_tracked_frame_and_is_complete_after_s
     command += ["--ros2-bag", str(ros)]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(REPO / "tests")])}
     process = subprocess.Popen(command, cwd=REPO, env=env, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 150
+    deadline = time.monotonic() + 240
     poses = out / "live_poses.tum"
     while time.monotonic() < deadline and process.poll() is None:
-        if poses.is_file() and len(poses.read_text().splitlines()) > 100:  # ~30 keyframes: windowed PGOs merged
+        if poses.is_file() and len(poses.read_text().splitlines()) > 150:  # ~50 keyframes: windowed PGOs merged
             break
         time.sleep(0.2)
     process.send_signal(signal.SIGINT)
@@ -223,14 +223,16 @@ def test_a_live_replay_writes_odometry_per_tracked_frame_and_is_complete_after_s
     check_frames({**found, "/vista/map/cloud": []})
     rows = np.loadtxt(poses)
     odometry = [m for _, m in found["/vista/odometry"]]
-    assert len(odometry) == len(rows) == summary["tracked"] > 90  # a message per tracked frame, none for lost ones
+    assert len(odometry) == len(rows) == summary["tracked"] > 140  # a message per tracked frame, none for lost ones
     assert np.allclose([stamp(m) * 1e-9 for m in odometry], rows[:, 0], atol=2e-6, rtol=0)  # the recording's clock
     assert set(np.round(rows[:, 0], 4)) <= {round(s * 1e-9, 4) for s, _ in listing(folder)}
     positions = np.array([[m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z] for m in odometry])
     assert np.allclose(positions, rows[:, 1:4] @ FLU, atol=2e-6)  # the stream's FRD poses, as FLU
     assert len(found["/vista/keyframes/cloud"]) == summary["anchors_received"] > 5
     assert all(0 < m.width <= (224 // CLOUD_STEP) ** 2 for _, m in found["/vista/keyframes/cloud"])
-    assert found["/vista/keyframes/poses"] and len(found["/vista/keyframes/poses"][-1][1].poses) >= 10
+    arrays = [m for _, m in found["/vista/keyframes/poses"]]
+    assert 1 <= len(arrays) < summary["keyframe_process"]["pgo_runs"]  # merged PGOs only: the final one is not here
+    assert all(10 <= len(m.poses) <= summary["keyframes"] for m in arrays)
     assert summary["accuracy"]["stream_pairs"] == len(rows)  # the live ATE against the bag's ground-truth topic
     assert summary["ros2_bag"]["messages"] == {topic: len(messages) for topic, messages in found.items()}
     assert summary["ros2_bag"]["dropped"] == 0 and summary["ros2_bag"]["error"] is None
