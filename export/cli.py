@@ -134,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
     overrides = parse_overrides(args.override)
     if args.calibration_images is not None and args.precision != "int8":
         raise ConfigError(f"--calibration-images applies to --precision int8 only (not {args.precision})")
-    check_export_folder(output, args.overwrite)  # before the checkpoint loads: a refusal costs nothing
+    claimed = check_export_folder(output, args.overwrite)  # before the checkpoint loads: a refusal costs nothing
     progress = ProgressBar(export_steps(args), PROGRAM, enabled=args.progress)
     try:
         pairs: tuple = ()
@@ -153,9 +153,10 @@ def run(args: argparse.Namespace) -> int:
             else:
                 loaded = load_checkpoint(args.checkpoint, overrides, trust_pickle=args.trust_pickle)
                 model, checkpoint_sha256 = loaded.model, loaded.sha256
-        result = export_model(model, checkpoint_sha256, request, progress)
+        result = export_model(model, checkpoint_sha256, request, progress, claimed)
     finally:
         progress.close()
+        claimed[0].release()
     if not args.verify:
         print("  not verified against PyTorch (--no-verify)")
     print(f"wrote {result.output_dir}/ ({args.precision}); use it with OnnxFrontend('{result.output_dir}')")

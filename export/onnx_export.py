@@ -21,7 +21,6 @@ from onnx import numpy_helper
 from export.graphs import example_inputs, graph_module
 from export.model import STA
 from vista_edge.contract import METADATA_KEY, graph_io
-from vista_edge.errors import OutputError
 
 OPSET = 17
 ROTATE_HALF_PREFIX = "rope_rotate_half"  # names of the MatMuls that replace RoPE's slice/negate/concat
@@ -197,7 +196,5 @@ def stamp_metadata(proto: onnx.ModelProto, metadata: dict) -> None:
 
 
 def save_graph(proto: onnx.ModelProto, path: Path) -> None:
-    try:
-        path.write_bytes(proto.SerializeToString())
-    except OSError as err:
-        raise OutputError(f"cannot write {path}: {err.strerror}; choose a writable folder with -o") from None
+    """The graph as one file; an OSError (full disk, file-size limit) is the caller's to word."""
+    path.write_bytes(proto.SerializeToString())

@@ -4,9 +4,9 @@ Stages: trace the three graphs, convert to the requested precision (int8 calibra
 point head's static convolutions on PyTorch activations of the calibration pairs, not the
 verification pair), stamp metadata,
 verify against PyTorch on the sample pair (and, with the user's calibration frames, report int8's
-error on pairs of those frames too), all in a hidden staging folder beside the
-target (removed on any error or stop signal); the manifest is written last and the folder is
-published in one rename, so a folder with a manifest is always complete and verified. A
+error on pairs of those frames too), all in a hidden staging folder inside the
+target, on its own file system (removed on any error or stop signal); the files are moved in one
+rename each, the manifest last, so a folder with a manifest is always complete and verified. A
 variant that misses its tolerance is not written unless `force` is set; an earlier export in
 the target is refused unless `overwrite`, and then replaced only once the new one is complete.
 """
@@ -40,11 +40,18 @@ from vista_edge.contract import (
     write_manifest,
 )
 from vista_edge.errors import ModelError, OutputError
-from vista_edge.output_folder import nearest_existing, remove_entries, require_writable
+from vista_edge.output_folder import (
+    FILE_SYSTEM_ENTRIES,
+    ClaimedFolder,
+    claim_output_folder,
+    describe_os_error,
+    os_error_fix,
+    remove_entries,
+)
 from vista_edge.phases import announce
 from vista_edge.preprocess import normalize
 from vista_edge.progress_bar import ProgressBar
-from vista_edge.staging import publish, remove_stale_staging, staged_folder
+from vista_edge.staging import STAGING_MARK, publish, staged_folder
 from vista_edge.stop import stop_signals
 
 Progress = Callable[[str], None]  # `print`, or a ProgressBar, which also shows each stage as it runs
@@ -93,38 +100,59 @@ def _export_files() -> set[str]:
     return {MANIFEST_NAME, *(_graph_file(role) for role in ROLES)}
 
 
-def check_export_folder(folder: Path, overwrite: bool) -> list[str]:
-    """Check the target before minutes of work; returns the earlier export's files to replace."""
-    existing = nearest_existing(folder)
-    if not existing.is_dir():
-        raise OutputError(f"{existing} is a file, not a folder: choose another -o")
-    remove_stale_staging(folder)
-    require_writable(folder)
-    entries = sorted(entry.name for entry in folder.iterdir()) if folder.is_dir() else []
-    foreign = [name for name in entries if name not in _export_files()]
-    if foreign:
-        raise OutputError(f"{folder} holds files that are not an export ({', '.join(foreign[:3])}): choose another -o")
-    if entries and not overwrite:
-        raise OutputError(f"{folder} holds an earlier export: pass --overwrite to replace it, or choose another -o")
-    return entries
+def check_export_folder(folder: Path, overwrite: bool) -> tuple[ClaimedFolder, list[str]]:
+    """Check and claim (lock) the target before minutes of work; also the earlier export's files to replace."""
+    claim = claim_output_folder(folder, overwrite=overwrite, kind="export")
+    try:
+        entries = sorted(
+            entry.name
+            for entry in claim.path.iterdir()
+            if not entry.name.startswith(STAGING_MARK) and entry.name not in FILE_SYSTEM_ENTRIES
+        )
+        foreign = [name for name in entries if name not in _export_files()]
+        if foreign:
+            raise OutputError(
+                f"{folder} holds files that are not an export ({', '.join(foreign[:3])}): choose another -o"
+            )
+        if entries and not overwrite:
+            raise OutputError(f"{folder} holds an earlier export: pass --overwrite to replace it, or choose another -o")
+    except BaseException:
+        claim.release()
+        raise
+    return claim, entries
 
 
 def export_model(
-    model: STA, checkpoint_sha256: str, request: ExportRequest, progress: Progress = print
+    model: STA,
+    checkpoint_sha256: str,
+    request: ExportRequest,
+    progress: Progress = print,
+    claimed: tuple[ClaimedFolder, list[str]] | None = None,
 ) -> ExportResult:
-    """Export, verify and write one precision of `model` into `request.output_dir`."""
+    """Export, verify and write one precision of `model` into `request.output_dir`.
+
+    `claimed`: what `check_export_folder` returned for it (the caller then releases it); else it
+    is checked and claimed here for the export's duration.
+    """
+    if claimed is not None:
+        return _export(model, checkpoint_sha256, request, progress, claimed[1])
+    claim, earlier = check_export_folder(request.output_dir, request.overwrite)
+    try:
+        return _export(model, checkpoint_sha256, request, progress, earlier)
+    finally:
+        claim.release()
+
+
+def _export(
+    model: STA, checkpoint_sha256: str, request: ExportRequest, progress: Progress, earlier: list[str]
+) -> ExportResult:
     out = request.output_dir
-    earlier = check_export_folder(out, request.overwrite)
     config = model.config.to_json()
     graphs = {
         role: GraphEntry(role, _graph_file(role), "", graph_io(role, config["enc_embed_dim"], config["dec_embed_dim"]))
         for role in ROLES
     }
     draft = Manifest(request.precision, OPSET, __version__, checkpoint_sha256, config, graphs)
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)  # the export is staged beside its folder
-    except OSError as err:
-        raise OutputError(f"cannot create {out.parent} ({err.strerror}): choose a writable folder with -o") from None
     with staged_folder(out) as staging:
         for role in ROLES:
             with stage(progress, f"export {role} ({request.precision})"):
@@ -142,7 +170,7 @@ def export_model(
                 del traced
                 stamp_metadata(proto, draft.graph_metadata(role))
                 onnx.checker.check_model(proto)
-                save_graph(proto, staging / _graph_file(role))
+                _save(proto, staging / _graph_file(role), out)
                 del proto
         report = _verify(model, staging, request, progress) if request.verify else None
         frames_report = _verify_frames(model, staging, request, progress) if report and request.calibration else None
@@ -159,12 +187,22 @@ def export_model(
                 write_manifest(staging, manifest)
                 # the manifest goes first: a half-replaced folder never looks like a complete export
                 remove_entries(out, sorted(earlier, key=lambda name: name != MANIFEST_NAME))
-                publish(staging, out)
+                publish(staging, out)  # the manifest last
             except OSError as err:
                 raise OutputError(
-                    f"cannot write {out} ({err.strerror or err}): choose a writable folder with -o"
+                    f"cannot write {out} ({describe_os_error(err, out)}): {os_error_fix(err, out)}"
                 ) from None
     return ExportResult(out, manifest, report)
+
+
+def _save(proto: onnx.ModelProto, path: Path, out: Path) -> None:
+    """One graph into the staging folder; a full disk or a file-size limit is one line naming it."""
+    try:
+        save_graph(proto, path)
+    except OSError as err:
+        raise OutputError(
+            f"cannot write {path.name} in {out} ({describe_os_error(err, out)}): {os_error_fix(err, out)}"
+        ) from None
 
 
 def point_head_calibration(model: STA, pairs: Pairs = ()) -> Feeds:

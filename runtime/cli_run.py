@@ -31,6 +31,7 @@ from runtime.run_config import (
 )
 from runtime.run_summary import run_summary
 from runtime.viz.options import add_viz_argument, remove_earlier_recording, viz_options
+from vista_edge.errors import InputError
 from vista_edge.output_folder import prepare_output_folder
 from vista_edge.phases import announce
 from vista_edge.stop import Abandoned, stop_signals
@@ -140,21 +141,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         parse_address(args.frontend)  # a bad address is one line before anything opens
     viz = viz_options(args, config)  # a bad --viz or rerun_* key: one line before anything opens
     announce(PROGRAM, "start")
-    remove_earlier_recording(viz, args.overwrite)
-    prepare_output_folder(args.output, overwrite=args.overwrite)
-    from runtime.viz.logger import start_viz
+    claim = prepare_output_folder(args.output, overwrite=args.overwrite)  # held (locked) to the end of the run
+    try:
+        remove_earlier_recording(viz, args.overwrite)
+        from runtime.viz.logger import start_viz
 
-    viewer = start_viz(viz, config.point_conf_thres)  # ports and files open here; None: rerun never imported
-    if wants_live(args):
-        from runtime.live.app import run_live
+        viewer = start_viz(viz, config.point_conf_thres)  # ports and files open here; None: rerun never imported
+        if wants_live(args):
+            from runtime.live.app import run_live
 
-        return run_live(args, viz=viewer)  # the same deferred stop path: the live loop checks the signals itself
-    return run(args, viewer)
+            return run_live(args, viz=viewer)  # the same deferred stop path: the live loop checks the signals itself
+        return run(args, viewer)
+    finally:
+        claim.release()
 
 
 def run(args: argparse.Namespace, viz: Any = None) -> int:
     """The recorded run; returns 0, or 130 when a SIGINT stopped it."""
     from runtime.progress import ProgressLine
+    from runtime.sources.recorded import bad_frame_summary
     from runtime.viz.logger import end_viz
     from runtime.viz.recorded import RecordedViz
     from vista_edge.outputs import collect_results, write_output_folder
@@ -195,9 +200,11 @@ def run(args: argparse.Namespace, viz: Any = None) -> int:
     wall = time.perf_counter() - start
     slam = sequence.slam
     summary = run_summary(slam, wall, signals.first is not None, sequence.restarted_in_stride, args.model)
-    summary["stopped_by"] = signals.first or "end of input"
+    failure = getattr(source, "failure", None)  # too many bad frames: written like a stop, then exit 2
+    summary["stopped_by"] = signals.first or ("too many bad frames" if failure else "end of input")
     summary["final_pgo_abandoned"] = abandoned
     summary["max_view_num_reached_at_frame"] = sequence.cap_frame
+    summary.update(bad_frame_summary(source))
     names = source.view_names() if hasattr(source, "view_names") else []
     announce(PROGRAM, "write")
     write_output_folder(collect_results(slam, names, summary), args.output)  # stop signals wait for it
@@ -206,7 +213,7 @@ def run(args: argparse.Namespace, viz: Any = None) -> int:
         stats = slam.stats()
         print(
             f"{PROGRAM}: {stats.keyframes} keyframes of {stats.frames} frames, {stats.loops_accepted} loops, "
-            f"{wall:.1f} s -> {args.output}/",
+            f"{wall:.1f} s{skipped_line(summary['bad_frames'])} -> {args.output}/",
             file=sys.stderr,
         )
         if "remote" in summary:
@@ -217,7 +224,14 @@ def run(args: argparse.Namespace, viz: Any = None) -> int:
     if shown is not None:
         shown.finish(slam)  # the view's map snaps to the final poses, once the outputs are safe
     end_viz(viz, lambda: signals.requested)  # everything is written: a web viewer may stay up until Ctrl-C
+    if failure:
+        raise InputError(failure)
     return code
+
+
+def skipped_line(bad_frames: int) -> str:
+    """`, N bad frames skipped` for the final line, or nothing."""
+    return f", {bad_frames} bad frame{'s' * (bad_frames != 1)} skipped" if bad_frames else ""
 
 
 def final_pgo(slam: Any) -> bool:

@@ -6,9 +6,10 @@
     pointcloud.ply (conf > point_conf_thres, coloured)    trajectory_tum.txt    summary.json
     trajectory.png (x-y, loop edges in red)
 
-The files are built in a hidden staging folder beside the output folder and published in one
-rename, so a reader (or a stop, a crash, a full disk mid-write) sees the previous state or the
-complete new one. On a full disk the small files come first and are kept.
+The files are built in a hidden staging folder inside the output folder and moved in one rename
+each, `summary.json` last, so a reader (or a stop, a crash, a full disk mid-write) never sees half
+a file, and a folder with `summary.json` is complete. On a full disk the small files come first
+and are kept.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import numpy as np
 from vista_edge import json_safe
 from vista_edge.errors import OutputError
 from vista_edge.formats.tum import write_tum
-from vista_edge.output_folder import describe_os_error
+from vista_edge.output_folder import describe_os_error, os_error_fix
 from vista_edge.pointcloud import write_keyframes_ply
 from vista_edge.staging import publish, staged_folder
 from vista_edge.trajectory import Trajectory
@@ -118,25 +119,25 @@ LARGE_FILES = ("depths.npy", "confs.npz", "pointcloud.ply")
 def write_output_folder(results: RunResults, folder: str | Path) -> list[Path]:
     """Write every output file into `folder` (created); returns the written paths.
 
-    The files are built in a staging folder beside `folder` and published together (see
+    The files are built in a staging folder inside `folder` and published together (see
     `vista_edge.staging`). A file that fails (disk full, file-size limit) is left out, the others
-    are still published, and one `OutputError` names what is missing.
+    are still published, and one `OutputError` names what is missing and why.
     """
     root = Path(folder)
     try:
-        root.parent.mkdir(parents=True, exist_ok=True)
         with staged_folder(root) as staging:
             written, failed = _write_all(_writers(results), staging)
             publish(staging, root)
     except OSError as err:
         raise OutputError(
-            f"cannot write the output folder {root} ({describe_os_error(err)}): choose a writable -o DIR"
+            f"cannot write the output folder {root} ({describe_os_error(err, root)}): {os_error_fix(err, root)}"
         ) from None
     if failed:
         names = ", ".join(failed)
-        reason = describe_os_error(next(iter(failed.values())))
+        error = next(iter(failed.values()))
         kept = ", ".join(written) or "nothing"
-        raise OutputError(f"could not write {names} in {root} ({reason}); kept {kept}: free some space and run again")
+        reason = describe_os_error(error, root)
+        raise OutputError(f"could not write {names} in {root} ({reason}); kept {kept}: {os_error_fix(error, root)}")
     return [root / name for name in written]
 
 

@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from vista_edge.staging import FolderLock
+
 log = logging.getLogger("vista_edge.spill")
 
 
@@ -44,7 +46,7 @@ def resolve(value: Any) -> Any:
 
 
 class Spill:
-    """A folder of spilled values (created beside the run's output folder, removed by `close`).
+    """A folder of spilled values (a locked staging folder in the run's output folder, removed by `close`).
 
     A full disk (or a file-size limit) must not stop the flight: from the first failed write
     on, values stay in RAM (`full` is set, a warning is logged once) and scratch arrays are
@@ -54,6 +56,8 @@ class Spill:
     def __init__(self, beside: Path, prefix: str) -> None:
         beside.mkdir(parents=True, exist_ok=True)
         self.folder = Path(tempfile.mkdtemp(prefix=prefix, dir=beside))
+        # held while this process lives: another run removes the folder only once it is dead
+        self._lock = FolderLock.take(self.folder)
         self._folder_text = str(self.folder)
         self._count = 0
         self.full = False
@@ -94,3 +98,5 @@ class Spill:
 
     def close(self) -> None:
         shutil.rmtree(self.folder, ignore_errors=True)
+        if self._lock is not None:
+            self._lock.release()

@@ -1,14 +1,22 @@
-"""Build a folder beside its target, then put it in place in one step.
+"""Build a run's files in a hidden staging folder inside its output folder, then move them in.
 
-A reader (or a stop, a crash, a full disk) then sees the target either as it was or complete:
-never half a file, never old and new files mixed. The staging folder is hidden in the
-target's parent (same file system, so the final rename is atomic) and is removed on any exit
-from `staged_folder`, including exceptions raised by stop signals.
+A reader (or a stop, a crash, a full disk) then sees each file either as it was or complete:
+never half a file. The staging folder lives *inside* the output folder, so it is always on the
+output's own file system — an SD card, a USB stick, a docker volume, a symlinked `-o` — and its
+name has a fixed length whatever the folder is called. Publishing moves the files, never the
+folder (a mount point cannot be renamed), each rename atomic, the file that says "complete"
+(`summary.json`, `manifest.json`) last. Before it moves anything it checks that no file it is
+about to publish appeared meanwhile (another run): such a run's files are kept, not mixed in.
+
+Each staging folder is locked (`fcntl.flock`) by the process that fills it, for as long as it
+lives; the kernel drops the lock when that process dies, even by kill -9 or a power cut. So a
+later run removes a leftover staging folder only when nobody holds its lock.
 """
 
 from __future__ import annotations
 
 import errno
+import fcntl
 import os
 import shutil
 import tempfile
@@ -16,46 +24,118 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from vista_edge.errors import OutputError
+
 STAGING_MARK = ".vista-staging-"
 FOLDER_MODE = 0o755  # mkdtemp creates 0700; the published folder is meant to be shared
+COMPLETE_LAST = ("summary.json", "manifest.json")  # published last: present means complete
+KEPT_PREFIX = "unpublished-"  # where a run's files go when another run published meanwhile
 
 
-def staging_prefix(target: Path) -> str:
-    """Hidden name prefix of `target`'s staging folders (also what `remove_stale_staging` looks for)."""
-    return f".{target.name}{STAGING_MARK}"
+class FolderLock:
+    """An exclusive `flock` on a folder, held until `release` or the end of this process.
+
+    The descriptor is not inherited by child processes (Python's default), so a lock dies with
+    its process. On a file system without flock (some network mounts) the lock is a no-op.
+    """
+
+    def __init__(self, fd: int) -> None:
+        self._fd: int | None = fd
+
+    @classmethod
+    def take(cls, folder: Path) -> FolderLock | None:
+        """The lock of `folder`, or None while another process holds it."""
+        fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as err:
+            if err.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
+                os.close(fd)
+                return None  # any other error: no flock here, nothing to hold
+        return cls(fd)
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # closing the last descriptor drops the flock
+            self._fd = None
+
+
+def in_use(folder: Path) -> bool:
+    """True while a live process holds `folder`'s lock (or when that cannot be told)."""
+    try:
+        lock = FolderLock.take(folder)
+    except OSError:
+        return True
+    if lock is None:
+        return True
+    lock.release()
+    return False
+
+
+def holder_pid(folder: Path) -> int | None:
+    """The pid holding `folder`'s flock, from /proc/locks (None when not found)."""
+    try:
+        info = folder.stat()
+        table = Path("/proc/locks").read_text()
+    except OSError:
+        return None
+    device = f"{os.major(info.st_dev):02x}:{os.minor(info.st_dev):02x}:{info.st_ino}"
+    for line in table.splitlines():
+        fields = line.split()
+        if len(fields) > 5 and fields[1] == "FLOCK" and fields[5] == device and fields[4].isdigit():
+            return int(fields[4])
+    return None
+
+
+def new_staging(target: Path, kind: str = "") -> tuple[Path, FolderLock]:
+    """A fresh, locked, hidden folder inside `target` (created), e.g. kind "keyframes-" for a spill."""
+    target.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=STAGING_MARK + kind, dir=target))
+    os.chmod(staging, FOLDER_MODE)
+    lock = FolderLock.take(staging)
+    if lock is None:  # a folder made just now: nobody else can hold it
+        raise OutputError(f"{staging} is locked by another process: choose another -o")
+    return staging, lock
 
 
 @contextmanager
 def staged_folder(target: Path) -> Iterator[Path]:
-    """A fresh empty folder beside `target`, removed on exit unless `publish` moved it away."""
-    staging = Path(tempfile.mkdtemp(prefix=staging_prefix(target), dir=target.parent))
+    """A fresh empty staging folder in `target`, removed on exit (once `publish` emptied it, or not)."""
+    staging, lock = new_staging(target)
     try:
-        os.chmod(staging, FOLDER_MODE)
         yield staging
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+        lock.release()
 
 
 def publish(staging: Path, target: Path) -> None:
-    """Put `staging`'s files at `target`: one atomic rename when `target` is missing or empty.
+    """Move `staging`'s files into `target`, one atomic rename each, the completion files last.
 
-    A target that already holds files (the `live_*` files a live run appends as it goes) gets
-    the staged files moved in one by one, each rename atomic, same names replaced.
+    A name that already exists in `target` means another run published there meanwhile: then
+    nothing is moved, the staged files are kept in `target/unpublished-PID/` and the OutputError
+    says so.
     """
-    try:
-        os.replace(staging, target)  # POSIX: replaces an empty folder in one step
-        return
-    except OSError as err:
-        if err.errno not in (errno.ENOTEMPTY, errno.EEXIST):
-            raise
-    for entry in sorted(staging.iterdir()):
-        os.replace(entry, target / entry.name)
-    staging.rmdir()
+    names = sorted((entry.name for entry in staging.iterdir()), key=lambda name: (name in COMPLETE_LAST, name))
+    clashing = [name for name in names if os.path.lexists(target / name)]
+    if clashing:
+        kept = target / f"{KEPT_PREFIX}{os.getpid()}"
+        os.replace(staging, kept)
+        raise OutputError(
+            f"{target} got {', '.join(clashing[:3])} from another run while this one ran: this run's files "
+            f"are kept in {kept}; give each run its own -o"
+        )
+    for name in names:
+        os.replace(staging / name, target / name)
 
 
-def remove_stale_staging(target: Path) -> None:
-    """Remove staging folders of `target` that a killed process (kill -9, power loss) left behind."""
-    if not target.parent.is_dir():
-        return
-    for leftover in target.parent.glob(staging_prefix(target) + "*"):
-        shutil.rmtree(leftover, ignore_errors=True)
+def remove_stale_staging(target: Path) -> list[str]:
+    """Remove the staging folders in `target` whose owner is dead (kill -9, power loss); their names."""
+    removed = []
+    if not target.is_dir():
+        return removed
+    for leftover in sorted(target.glob(STAGING_MARK + "*")):
+        if leftover.is_dir() and not leftover.is_symlink() and not in_use(leftover):
+            shutil.rmtree(leftover, ignore_errors=True)
+            removed.append(leftover.name)
+    return removed

@@ -31,14 +31,11 @@ def keyframe_threads() -> int:
 
 def live_config(source: str | None) -> Any:
     """The `live` preset with a preset or YAML file's keys on top (a user YAML starts from `live`)."""
-    from vista_edge.config import PRESETS, load_config, parse_yaml
+    from vista_edge.config import PRESETS, load_config
 
     if source is None or str(source) in PRESETS:
         return load_config(source or "live")
-    path = Path(source)
-    if not path.is_file():
-        return load_config(source)  # its one-line error names the fix
-    return load_config("live", parse_yaml(path.read_text(encoding="utf-8"), str(path)))
+    return load_config(source, base="live")  # its errors name the file and line, as a recorded run's
 
 
 def resolve_factory(spec: str | Callable[[], Any]) -> Callable[[], Any]:
@@ -85,10 +82,10 @@ class SlamJob:
 
             frontend = open_frontend(self.model, threads=keyframe_threads(), providers=self.providers)
         from vista_edge.spill import Spill
-        from vista_edge.staging import staging_prefix
+        from vista_edge.staging import STAGING_MARK
 
-        output = Path(self.output).absolute()
-        spill = Spill(output.parent, staging_prefix(output) + "keyframes-")  # a kill -9 leftover goes next run
+        # in the output folder (its file system), locked: a kill -9 leftover goes next run, a live one stays
+        spill = Spill(Path(self.output).absolute(), STAGING_MARK + "keyframes-")
         slam = Slam(
             frontend,
             live_config(self.config),
