@@ -93,22 +93,33 @@ class SlamConfig:
         return SlamConfig(**values)
 
 
-def load_config(source: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> SlamConfig:
-    """Preset name or YAML path (None = `default`), then `overrides` on top."""
+def load_config(
+    source: str | Path | None = None, overrides: Mapping[str, Any] | None = None, *, base: str | None = None
+) -> SlamConfig:
+    """Preset name or YAML path (None = `default`), then `overrides` on top.
+
+    A YAML file's keys go on top of the preset `base` (None: the defaults); its errors name the
+    file and line either way.
+    """
     if source is None:
         source = "default"
     if str(source) in PRESETS:
         text = resources.files("vista_edge").joinpath("configs", f"{source}.yaml").read_text(encoding="utf-8")
         origin = f"preset {source}"
+        start = SlamConfig()
     else:
         path = Path(source)
+        presets = ", ".join(PRESETS)
+        if path.is_dir():
+            raise ConfigError(f"--config {str(source)!r} is a folder: give a YAML file or a preset ({presets})")
         if not path.is_file():
-            raise ConfigError(f"config {str(source)!r} is neither a preset ({', '.join(PRESETS)}) nor a YAML file")
+            raise ConfigError(f"--config {str(source)!r} does not exist: check the path, or give a preset ({presets})")
         text = read_utf8(path)
         origin = str(path)
+        start = SlamConfig() if base is None else load_config(base)
     values = parse_yaml(text, origin)
     try:
-        config = SlamConfig().with_overrides(values, origin="")
+        config = start.with_overrides(values, origin="")
     except ConfigError as err:
         raise ConfigError(f"{origin}{_line_of(text, values, str(err))}: {err}") from None
     return config.with_overrides(overrides or {})
@@ -154,7 +165,9 @@ def parse_yaml(text: str, origin: str) -> dict[str, Any]:
     import yaml
 
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_unique_key_loader())  # a SafeLoader subclass
+    except _DuplicateKeyError as duplicate:
+        raise ConfigError(f"{origin}:{duplicate.line}: key {duplicate.key!r} is given twice: keep one") from None
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
@@ -164,6 +177,29 @@ def parse_yaml(text: str, origin: str) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ConfigError(f"{origin}: a config must be a mapping of 'key: value' lines")
     return data
+
+
+class _DuplicateKeyError(Exception):
+    def __init__(self, key: Any, line: int) -> None:
+        super().__init__(key)
+        self.key, self.line = key, line
+
+
+def _unique_key_loader() -> type:
+    """A `yaml.SafeLoader` that refuses a key given twice in one mapping (PyYAML keeps the last silently)."""
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        def construct_mapping(self, node: Any, deep: bool = False) -> dict:
+            seen: set[Any] = set()
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=True)
+                if key in seen:
+                    raise _DuplicateKeyError(key, key_node.start_mark.line + 1)
+                seen.add(key)
+            return super().construct_mapping(node, deep=deep)
+
+    return Loader
 
 
 def _known_keys(values: Mapping[str, Any], origin: str) -> dict[str, Any]:

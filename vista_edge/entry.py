@@ -3,17 +3,20 @@
 The stop signals are taken over first (`vista_edge.stop`), before any heavy import, so a
 signal during start-up is recorded instead of killing the process or vanishing in an import.
 SIGXFSZ is ignored so that a file-size limit (`ulimit -f`) makes a write fail with EFBIG, which
-the writers report as one line, instead of killing the process mid-write.
+the writers report as one line, instead of killing the process mid-write. A console script keeps
+its handlers to the end and ignores the stop signals at exit, so a signal just after the last
+line still ends in the run's own exit code (0 or 130), never the signal's default action.
 """
 
 from __future__ import annotations
 
+import atexit
 import signal
 import sys
 from collections.abc import Callable, Sequence
 
 from vista_edge.errors import VistaEdgeError
-from vista_edge.stop import Stopped, reset_stop_signals
+from vista_edge.stop import STOP_SIGNALS, Stopped, reset_stop_signals
 
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130
@@ -43,5 +46,18 @@ def run_entry_point(program: str, main: Callable[[Sequence[str] | None], int], a
     finally:
         while _CLOSE_AT_EXIT:
             _CLOSE_AT_EXIT.pop()()
-        signals.uninstall()
-        signal.signal(signal.SIGXFSZ, previous_xfsz)
+        if argv is None:
+            atexit.register(ignore_late_stops)  # a console script: no default action until the process is gone
+        else:
+            signals.uninstall()  # a caller (a test) gets its handlers back
+            signal.signal(signal.SIGXFSZ, previous_xfsz)
+
+
+def ignore_late_stops() -> None:
+    """After the last line, a stop signal has nothing left to stop: ignore it rather than die by it.
+
+    Run at exit, after the threads are joined: until then the run's handler records a late
+    signal; the interpreter then restores the default action only for handlers it set itself.
+    """
+    for number in STOP_SIGNALS:
+        signal.signal(number, signal.SIG_IGN)

@@ -41,7 +41,7 @@ from runtime.live.options import LiveOptions, live_options
 from runtime.live.pipeline import SlamJob
 from runtime.live.pose_log import PoseLog
 from runtime.live.scale import MetricScale
-from runtime.live.summary import evaluate_stream, live_summary, write_live_summary
+from runtime.live.summary import evaluate_stream, live_summary, stop_reason, write_live_summary
 from runtime.live.worker import KeyframeProcess
 from runtime.outputs.sample import close_all
 from vista_edge.errors import ConfigError, KeyframeProcessError, OutputError
@@ -226,7 +226,7 @@ def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str
         if signals.requested:
             print(f"{PROGRAM}: {signals.first}: stopping, writing what was computed so far", file=sys.stderr)
         pose_log.close()  # the live poses reach the disk before the pipeline's large files
-        summary = live_summary(loop, source, wall, signals.first, worker)
+        summary = live_summary(loop, source, wall, stop_reason(signals.first, source, died), worker)
         info = {"wall_seconds": wall, "interrupted": signals.first is not None, "live": dict(summary)}
         summary.update(keyframe_process=None, final_pgo_abandoned=None, pipeline_write_error=None, loop_retrieval=None)
         summary["links"] = link_summaries(sinks)
@@ -236,11 +236,16 @@ def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str
         early_error = try_write_summary(summary, output)  # kept if the disk is full after the pipeline
         if died is not None:
             raise died
-        finished = worker.stop(
-            info,
-            on_phase=lambda name: announce(PROGRAM, name),
-            shorten_when=lambda: len(signals.received) >= 2,
-        )
+        try:
+            finished = worker.stop(
+                info,
+                on_phase=lambda name: announce(PROGRAM, name),
+                shorten_when=lambda: len(signals.received) >= 2,
+            )
+        except KeyframeProcessError as late:  # died in its final PGO or write: the summary says so
+            summary["keyframe_process_error"] = str(late)
+            try_write_summary(summary, output)
+            raise
     finally:
         watching.set()
         if source is not None:
@@ -274,7 +279,8 @@ def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str
         from runtime.viz.logger import end_viz
 
         end_viz(viz, lambda: signals.requested)  # a web viewer may stay up until Ctrl-C
-    failures = [text for text in (pose_log_failure(pose_log), finished["write_error"], summary_error) if text]
+    endings = (pose_log_failure(pose_log), finished["write_error"], summary_error, getattr(source, "failure", None))
+    failures = [text for text in endings if text]
     if failures:
         raise OutputError("; ".join(failures))
     return signals.exit_code

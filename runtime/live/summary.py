@@ -4,7 +4,9 @@ A lost pose is not a pose: the tracked-pose rate counts quality >= 0 samples onl
 capture-to-send latency is that of tracked poses. The anchor latency is the time from the
 keyframe process taking a frame to the tracker leading with its keyframe. When the replayed
 recording has ground truth (`groundtruth.txt` of a TUM folder), the ATE of the tracked stream
-and of the keyframe trajectory are reported side by side (Sim(3)-aligned).
+and of the keyframe trajectory are reported side by side (Sim(3)-aligned); a ground-truth file
+that cannot be read costs the accuracy only (one warning, its error in `accuracy`). Bad frames
+of a replayed recording are counted, and `stopped_by` names what ended the frames.
 
 The file is strict JSON (no NaN: a number that does not exist, e.g. a latency with no pose
 sent, is null) and replaced in one rename, so a reader, a stop or a full disk sees the previous
@@ -16,12 +18,14 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from runtime.live.loop import LiveLoop
+from runtime.sources.recorded import bad_frame_summary
 from vista_edge import json_safe
 from vista_edge.errors import OutputError, VistaEdgeError
 from vista_edge.output_folder import describe_os_error
@@ -73,7 +77,20 @@ def live_summary(loop: LiveLoop, source: Any, wall_s: float, stopped_by: str | N
         "frame_step_ms_p99": stats.step.ms(99),
         "wall_seconds": wall_s,
         "stopped_by": stopped_by or "end of input",
+        **bad_frame_summary(source),
     }
+
+
+def stop_reason(signal_name: str | None, source: Any, died: BaseException | None) -> str:
+    """What ended the frame loop, in the summary's words: the signal, the keyframe process's death,
+    too many bad frames in a replayed recording, or the end of the input."""
+    if signal_name:
+        return signal_name
+    if died is not None:
+        return "keyframe process died"
+    if getattr(source, "failure", None):
+        return "too many bad frames"
+    return "end of input"
 
 
 def evaluate_stream(args: argparse.Namespace, output: Path) -> dict | None:
@@ -85,8 +102,12 @@ def evaluate_stream(args: argparse.Namespace, output: Path) -> dict | None:
     from vista_edge.evaluation import evaluate_ate
     from vista_edge.formats.tum import read_tum
 
-    reference = read_tum(truth)
     result: dict[str, Any] = {"groundtruth": str(truth)}
+    try:
+        reference = read_tum(truth)
+    except (VistaEdgeError, OSError, ValueError) as err:  # the flight is done: a bad truth file costs its ATE only
+        print(f"vista-edge: warning: no accuracy in {SUMMARY_NAME}: {err}", file=sys.stderr)
+        return result | {"error": str(err)}
     for key, name in (("stream", "live_poses.tum"), ("keyframes", "trajectory_tum.txt")):
         try:
             ate = evaluate_ate(read_tum(output / name), reference)

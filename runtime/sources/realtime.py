@@ -47,6 +47,19 @@ class RealtimeSource(CaptureThreadSource):
         finally:
             self.slot.finish(error)
 
+    @property
+    def bad_frames(self) -> int:
+        """Bad frames the recording skipped (`runtime.sources.recorded`)."""
+        return getattr(self.inner, "bad_frames", 0)
+
+    def bad_files(self) -> list[str]:
+        return self.inner.bad_files() if hasattr(self.inner, "bad_files") else []
+
+    @property
+    def failure(self) -> str | None:
+        """Why the recording ended early (too many bad frames), else None."""
+        return getattr(self.inner, "failure", None)
+
     def close(self) -> None:
         super().close()
         self.inner.close()

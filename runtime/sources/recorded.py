@@ -2,13 +2,18 @@
 
 Each reader is a `FrameSource` yielding RGB uint8 frames with the recording's own
 timestamps. Paths are checked when the source is opened, so a typo fails before the model
-loads; a frame that cannot be decoded fails with its file name.
+loads. A bad image file — empty, undecodable, truncated (a JPEG without its end marker, a PNG
+without its IEND chunk) or too small for the network's crop — is a bad frame, not a lost
+flight: it is skipped with one warning naming the file and counted (`bad_frames`). More than
+`MAX_BAD_SHARE` of the listed frames bad ends the frames as a stop does (`failure` says why):
+the run writes what it computed, then reports it as one error line.
 """
 
 from __future__ import annotations
 
 import glob
 import math
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -17,16 +22,44 @@ import numpy as np
 
 from runtime.sources.base import Frame
 from vista_edge.errors import InputError
+from vista_edge.preprocess import EDGE_TRIM
 
 # Timestamps of image sequences without a clock: frame k at k / 30 s.
 DEFAULT_FPS = 30.0
+MAX_BAD_SHARE = 0.1  # more bad frames than this share of the listed ones ends the run (exit 2)
+SHOWN_BAD_FILES = 20  # the summaries name this many bad files (all are counted)
+JPEG_START, JPEG_SCAN, JPEG_END = b"\xff\xd8", b"\xff\xda", b"\xff\xd9"
+PNG_START, PNG_END = b"\x89PNG", b"IEND"
+PROGRAM = "vista-edge"
 
 
-def _read_rgb(path: Path) -> np.ndarray:
-    """Any 8-bit image file -> (H, W, 3) RGB uint8 (grey images replicated to 3 channels)."""
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+class BadFrameError(Exception):
+    """An image file that is no usable frame; the message says why."""
+
+
+def read_rgb(path: Path) -> np.ndarray:
+    """Any 8-bit image file -> (H, W, 3) RGB uint8 (grey images replicated to 3 channels), or BadFrameError.
+
+    libjpeg decodes a truncated JPEG with a grey bottom and only a stderr note naming no file,
+    so the end markers are checked first: in a JPEG nothing may follow the last scan but its
+    EOI marker (entropy-coded data cannot hold 0xFFD9), a PNG ends with its IEND chunk.
+    """
+    try:
+        data = path.read_bytes()
+    except OSError as err:
+        raise BadFrameError(f"cannot read it ({err.strerror or err})") from None
+    if not data:
+        raise BadFrameError("empty file")
+    if data.startswith(JPEG_START) and data.rfind(JPEG_END) <= data.rfind(JPEG_SCAN):
+        raise BadFrameError("truncated JPEG (no end marker after its last scan)")
+    if data.startswith(PNG_START) and PNG_END not in data[-16:]:
+        raise BadFrameError("truncated PNG (no IEND chunk at its end)")
+    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
     if bgr is None:
-        raise InputError(f"cannot decode image {path}: check that it is a readable PNG/JPEG file")
+        raise BadFrameError("not a decodable image")
+    height, width = bgr.shape[:2]
+    if min(height, width) <= 2 * EDGE_TRIM:
+        raise BadFrameError(f"{width}x{height} px is too small (the crop needs more than {2 * EDGE_TRIM} px per side)")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
@@ -39,19 +72,52 @@ class ImageListSource:
         self.name = name
         self.paths = paths
         self.timestamps_ns = timestamps_ns
+        self.bad: list[int] = []  # indices of skipped bad frames
+        self.failure: str | None = None  # why the frames ended early (too many bad ones)
 
     def __iter__(self) -> Iterator[Frame]:
+        allowed = int(MAX_BAD_SHARE * len(self.paths))
         for seq, (path, stamp) in enumerate(zip(self.paths, self.timestamps_ns, strict=True)):
-            yield Frame(rgb=_read_rgb(path), timestamp_ns=stamp, seq=seq)
+            try:
+                rgb = read_rgb(path)
+            except BadFrameError as bad:
+                self.bad.append(seq)
+                print(f"{PROGRAM}: warning: skipping bad frame {seq} ({path}): {bad}", file=sys.stderr)
+                if len(self.bad) > allowed:
+                    first = self.paths[self.bad[0]]
+                    self.failure = (
+                        f"{len(self.bad)} of the first {seq + 1} frames of {self.name} are bad (more than "
+                        f"{MAX_BAD_SHARE:.0%} of its {len(self.paths)}), first {first}: the run stopped there and "
+                        "wrote what it had; check or re-copy the recording"
+                    )
+                    return
+                continue
+            yield Frame(rgb=rgb, timestamp_ns=stamp, seq=seq)
+
+    @property
+    def bad_frames(self) -> int:
+        return len(self.bad)
+
+    def bad_files(self) -> list[str]:
+        """The first `SHOWN_BAD_FILES` bad files (for the summaries)."""
+        return [str(self.paths[index]) for index in self.bad[:SHOWN_BAD_FILES]]
 
     def expected_frames(self) -> int | None:
         return len(self.paths)
 
     def view_names(self) -> list[str]:
-        return [path.name for path in self.paths]
+        """The names of the frames that were yielded, in order (bad frames are not views)."""
+        skipped = set(self.bad)
+        return [path.name for index, path in enumerate(self.paths) if index not in skipped]
 
     def close(self) -> None:
         """Nothing is held open between frames."""
+
+
+def bad_frame_summary(source: object) -> dict:
+    """The summaries' count and first names of skipped bad frames (0 and [] for a source without)."""
+    files = source.bad_files() if hasattr(source, "bad_files") else []
+    return {"bad_frames": getattr(source, "bad_frames", 0), "bad_frame_files": files}
 
 
 def open_images(pattern: str) -> ImageListSource:

@@ -28,13 +28,13 @@ def read_tum(source: PathOrHandle) -> Trajectory:
     if isinstance(source, str | Path):
         path = Path(source)
         try:
-            text = path.read_text(encoding="utf-8")
+            text = path.read_text(encoding="utf-8-sig")  # a byte-order mark (Windows editors) is no field
         except FileNotFoundError:
             raise InputError(f"trajectory file {path} does not exist: check the path") from None
         except (OSError, UnicodeDecodeError) as err:
             raise InputError(f"cannot read trajectory file {path} ({err}): pass a TUM text file") from None
         return _parse(text.splitlines(), str(path))
-    return _parse(source.read().splitlines(), getattr(source, "name", "<stream>"))
+    return _parse(source.read().removeprefix("\ufeff").splitlines(), getattr(source, "name", "<stream>"))
 
 
 def write_tum(trajectory: Trajectory, target: PathOrHandle) -> None:
