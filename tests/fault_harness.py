@@ -16,10 +16,12 @@ import signal
 import subprocess
 import sys
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
+import pytest
 from conftest import REPO
 
 from vista_edge.formats.tum import read_tum
@@ -191,6 +193,24 @@ def check_run_folder(folder: Path, expected: tuple[str, ...] = ALL_FILES) -> dic
     if "trajectory.png" in expected:
         assert (folder / "trajectory.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     return summary
+
+
+@contextmanager
+def tmpfs(path: Path, options: str = "size=64m") -> Iterator[Path]:
+    """`path` as the mount point of a fresh tmpfs (an SD card, a USB stick, a docker volume as -o).
+
+    Mounting needs root (CI runs as root); elsewhere the test is skipped, saying so.
+    """
+    path.mkdir(parents=True, exist_ok=True)
+    mounted = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(path)], capture_output=True, text=True
+    )
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here ({mounted.stderr.strip()}): the mount-point cases need root, as in CI")
+    try:
+        yield path
+    finally:
+        subprocess.run(["umount", "-l", str(path)], check=True)
 
 
 def read_only_folder(path: Path) -> tuple[Path, Callable[[], None]]:

@@ -82,7 +82,7 @@ def test_ctrl_c_still_writes_what_was_computed(short_tum: Path, tmp_path: Path, 
         ([], "no input given"),
         (["--tum", "/nonexistent"], "no rgb.txt"),
         (["--images", "/nonexistent/*.png"], "matches no files"),
-        (["--tum", "samples/loop2_short", "--config", "nope"], "neither a preset"),
+        (["--tum", "samples/loop2_short", "--config", "nope"], "does not exist"),
         (["--tum", "samples/loop2_short", "--model", "/nonexistent"], "/nonexistent"),
     ],
 )

@@ -107,8 +107,10 @@ def test_bad_values_raise_one_line_config_errors(overrides: dict, fragment: str)
 
 
 def test_bad_files(tmp_path) -> None:
-    with pytest.raises(ConfigError, match="neither a preset"):
+    with pytest.raises(ConfigError, match="does not exist"):
         load_config(tmp_path / "missing.yaml")
+    with pytest.raises(ConfigError, match="is a folder"):
+        load_config(tmp_path)
     broken = tmp_path / "broken.yaml"
     broken.write_text("stride: [1,\n")
     with pytest.raises(ConfigError, match="invalid YAML"):

@@ -257,7 +257,7 @@ def test_a_disk_too_full_for_the_pose_csv_keeps_whole_lines_and_says_so(tmp_path
     run.finish()
     assert_one_line_error(run, "live_poses.csv")
     error = next(line for line in run.lines if "error" in line)
-    assert "(None)" not in error and "file-size limit" in error
+    assert "(None)" not in error and "file size limit" in error
     rows = read_pose_csv(out / "live_poses.csv")
     assert 0 < len(rows) < strict_json(out / "live_summary.json")["frames"]
     assert (out / "live_poses.csv").stat().st_size <= 4 * 1024

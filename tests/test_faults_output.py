@@ -96,12 +96,33 @@ def test_an_earlier_run_is_refused_then_replaced_with_overwrite(tum: Path, tmp_p
     check_run_folder(out)  # exactly the new run's files: the stale live_* file is gone
 
 
-def test_overwrite_never_removes_files_that_are_not_a_run(tum: Path, tmp_path: Path) -> None:
+def test_files_that_are_not_a_run_are_refused_without_overwrite(tum: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
     out.mkdir()
     (out / "notes.txt").write_text("mine")
-    assert_one_line_error(_run(tum, out, "--overwrite"), "not a vista-edge run")
-    assert (out / "notes.txt").read_text() == "mine"
+    assert_one_line_error(_run(tum, out), "not a vista-edge run")
+    assert [entry.name for entry in out.iterdir()] == ["notes.txt"]
+
+
+def test_overwrite_replaces_only_the_run_s_own_files_and_lists_them(tum: Path, tmp_path: Path) -> None:
+    """Issue 20: --overwrite once removed a user's live_videos/, live_notes.txt and .summary.json.bak."""
+    out = tmp_path / "out"
+    assert _run(tum, out).process.returncode == 0
+    (out / "live_poses.tum").write_text("# an earlier live flight\n")
+    (out / "live_videos").mkdir()
+    (out / "live_videos" / "flight.mp4").write_bytes(b"video")
+    (out / "live_notes.txt").write_text("notes")
+    (out / ".summary.json.bak").write_text("backup")
+    run = _run(tum, out, "--overwrite")
+    assert run.process.returncode == 0, run.stderr
+    removed = next(line for line in run.lines if "--overwrite: removed" in line)
+    assert all(name in removed for name in (*ALL_FILES, "live_poses.tum")), removed
+    assert "kept .summary.json.bak, live_notes.txt, live_videos" in removed
+    assert (out / "live_videos" / "flight.mp4").read_bytes() == b"video"
+    assert (out / "live_notes.txt").read_text() == "notes" and (out / ".summary.json.bak").read_text() == "backup"
+    mine = {".summary.json.bak", "live_notes.txt", "live_videos"}
+    assert {entry.name for entry in out.iterdir()} == {*ALL_FILES, *mine}
+    assert json.loads((out / "summary.json").read_text())["frames"] == FRAMES
 
 
 def test_a_full_disk_keeps_the_small_files_and_names_the_large_ones(tum: Path, tmp_path: Path) -> None:

@@ -79,7 +79,8 @@ def test_malformed_tum_listing(tmp_path: Path) -> None:
         open_tum(tmp_path)
 
 
-def test_undecodable_image(tmp_path: Path) -> None:
+def test_an_undecodable_image_is_a_bad_frame_not_an_exception(tmp_path: Path, capsys) -> None:
     (tmp_path / "bad.png").write_bytes(b"not a png")
-    with pytest.raises(InputError, match="cannot decode"):
-        list(open_images(str(tmp_path / "*.png")))
+    source = open_images(str(tmp_path / "*.png"))
+    assert list(source) == [] and source.bad_frames == 1  # the only frame: more than the share, so it ends
+    assert "are bad" in source.failure and str(tmp_path / "bad.png") in capsys.readouterr().err

@@ -101,12 +101,20 @@ def os_error_fix(err: OSError, where: Path) -> str:
 
 @dataclass
 class ClaimedFolder:
-    """An output folder this process holds (`lock`) until `release`; `path` is resolved."""
+    """An output folder this process holds (`lock`) until `release`; `path` is resolved.
+
+    A folder the claim created and nothing was written to (the run failed before its first
+    file) is removed again on release, so a refused run leaves no trace.
+    """
 
     path: Path
     lock: FolderLock
+    created: bool = False
 
     def release(self) -> None:
+        if self.created:
+            with contextlib.suppress(OSError):
+                self.path.rmdir()  # only when still empty, and while still holding it
         self.lock.release()
 
 
@@ -115,8 +123,9 @@ def prepare_output_folder(
 ) -> ClaimedFolder:
     """Check and claim `folder` for a run, or raise a one-line `OutputError` (see the module docstring).
 
-    Call it before the input is opened. The folder is created (empty) if missing; what was
-    there of an earlier run is removed only with `overwrite`.
+    Call it before the input is opened. The folder is created (empty) if missing, and removed
+    again by `release` if nothing was written to it; what was there of an earlier run is
+    removed only with `overwrite`.
     """
     return claim_output_folder(folder, overwrite=overwrite, min_free_bytes=min_free_bytes, kind="run")
 
@@ -149,12 +158,9 @@ def claim_output_folder(
         if not created:
             _require_free_space(given, target, min_free_bytes)
     except BaseException:
-        if created:
-            with contextlib.suppress(OSError):
-                target.rmdir()  # only what this check made, while still holding it
-        lock.release()
+        ClaimedFolder(target, lock, created).release()
         raise
-    return ClaimedFolder(target, lock)
+    return ClaimedFolder(target, lock, created)
 
 
 def nearest_existing(path: Path) -> Path:

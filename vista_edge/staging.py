@@ -98,13 +98,28 @@ def new_staging(target: Path, kind: str = "") -> tuple[Path, FolderLock]:
     return staging, lock
 
 
+# What each open staging folder's target held when staging began: publish compares against it.
+_BEFORE: dict[Path, dict[str, tuple[int, int]]] = {}
+
+
+def _identities(target: Path) -> dict[str, tuple[int, int]]:
+    """Name -> (inode, mtime) of every entry in `target`."""
+    found = {}
+    for entry in os.scandir(target):
+        info = entry.stat(follow_symlinks=False)
+        found[entry.name] = (info.st_ino, info.st_mtime_ns)
+    return found
+
+
 @contextmanager
 def staged_folder(target: Path) -> Iterator[Path]:
     """A fresh empty staging folder in `target`, removed on exit (once `publish` emptied it, or not)."""
     staging, lock = new_staging(target)
+    _BEFORE[staging] = _identities(target)
     try:
         yield staging
     finally:
+        _BEFORE.pop(staging, None)
         shutil.rmtree(staging, ignore_errors=True)
         lock.release()
 
@@ -112,12 +127,14 @@ def staged_folder(target: Path) -> Iterator[Path]:
 def publish(staging: Path, target: Path) -> None:
     """Move `staging`'s files into `target`, one atomic rename each, the completion files last.
 
-    A name that already exists in `target` means another run published there meanwhile: then
-    nothing is moved, the staged files are kept in `target/unpublished-PID/` and the OutputError
-    says so.
+    A file of the same name that appeared (or changed) in `target` since `staged_folder` began
+    means another run published there meanwhile: then nothing is moved, the staged files are
+    kept in `target/unpublished-PID/` and the OutputError says so. Files that were there before
+    (an earlier save of the same results) are replaced.
     """
     names = sorted((entry.name for entry in staging.iterdir()), key=lambda name: (name in COMPLETE_LAST, name))
-    clashing = [name for name in names if os.path.lexists(target / name)]
+    before, now = _BEFORE.get(staging, {}), _identities(target)
+    clashing = [name for name in names if name in now and before.get(name) != now[name]]
     if clashing:
         kept = target / f"{KEPT_PREFIX}{os.getpid()}"
         os.replace(staging, kept)

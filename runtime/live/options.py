@@ -144,6 +144,10 @@ def live_options(args: argparse.Namespace) -> LiveOptions:
         raise ConfigError(f"--mavlink-sysid must be a MAVLink system id, 1 to 255, got {args.mavlink_sysid}")
     if args.rangefinder_scale and not args.mavlink:
         raise ConfigError("--rangefinder-scale reads the flight controller's DISTANCE_SENSOR: it needs --mavlink")
+    if args.udp_json:
+        from runtime.outputs.udp_json import parse_udp_target
+
+        parse_udp_target(args.udp_json)  # a bad address or port: one line before anything opens
     width, height = _size(args.camera_size)
     options = LiveOptions(
         camera=args.camera,

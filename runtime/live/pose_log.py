@@ -21,7 +21,7 @@ from pathlib import Path
 
 from runtime.outputs.sample import PoseSample
 from vista_edge.errors import OutputError
-from vista_edge.output_folder import describe_os_error
+from vista_edge.output_folder import describe_os_error, os_error_fix
 
 FLUSH_EVERY_S = 0.5  # well inside the one-second guarantee, whatever the frame rate
 MAX_QUEUED_LINES = 30 * 600  # per file, while the disk refuses: ten minutes at 30 Hz
@@ -70,7 +70,7 @@ class PoseLog:
             self._csv = _AppendOnly(folder / CSV_NAME, CSV_HEADER)
         except OSError as err:
             raise OutputError(
-                f"cannot write live poses to {folder} ({describe_os_error(err)}): choose a writable -o DIR"
+                f"cannot write live poses to {folder} ({describe_os_error(err, folder)}): {os_error_fix(err, folder)}"
             ) from None
         self.error: str | None = None  # the newest failed write (disk full): the run and the stream go on
         self._lock = threading.Lock()  # the queues
@@ -116,7 +116,9 @@ class PoseLog:
                     with self._lock:
                         target.dropped += max(0, len(lines) - MAX_QUEUED_LINES)
                         target.queued[:0] = lines[:MAX_QUEUED_LINES]
-                    self.error = f"could not write {target.path.name} in {self.folder} ({describe_os_error(err)})"
+                    self.error = (
+                        f"could not write {target.path.name} in {self.folder} ({describe_os_error(err, self.folder)})"
+                    )
 
     @property
     def lines_missing(self) -> int:
