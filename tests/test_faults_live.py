@@ -370,6 +370,7 @@ def test_a_keyframe_process_killed_mid_run_keeps_the_poses_and_says_why(tmp_path
     assert_one_line_error(run, "the keyframe process died (killed by SIGKILL")
     live = strict_json(out / "live_summary.json")
     assert "killed by SIGKILL" in live["keyframe_process_error"]
+    assert live["stopped_by"] == "keyframe process died"  # not "end of input" (issue 20)
     rows = read_pose_csv(out / "live_poses.csv")
     assert len(rows) == live["frames"]
     assert max(int(row["seq"]) for row in rows) >= KILL_AT_SEQ // 2  # every pose sent before the kill

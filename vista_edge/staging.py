@@ -39,8 +39,9 @@ class FolderLock:
     its process. On a file system without flock (some network mounts) the lock is a no-op.
     """
 
-    def __init__(self, fd: int) -> None:
+    def __init__(self, fd: int, held: bool = True) -> None:
         self._fd: int | None = fd
+        self.held = held  # False where the file system has no flock
 
     @classmethod
     def take(cls, folder: Path) -> FolderLock | None:
@@ -51,7 +52,8 @@ class FolderLock:
         except OSError as err:
             if err.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
                 os.close(fd)
-                return None  # any other error: no flock here, nothing to hold
+                return None
+            return cls(fd, held=False)  # no flock here: nothing to hold, nothing to tell
         return cls(fd)
 
     def release(self) -> None:
@@ -69,7 +71,7 @@ def in_use(folder: Path) -> bool:
     if lock is None:
         return True
     lock.release()
-    return False
+    return not lock.held  # without flock, a staging folder might be in use: keep it
 
 
 def holder_pid(folder: Path) -> int | None:
