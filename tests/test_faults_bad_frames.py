@@ -45,7 +45,7 @@ def _recorded(tum: Path, out: Path) -> Run:
     return run
 
 
-@pytest.mark.parametrize("how", ["empty", "1x1", "truncated JPEG", "garbage"])
+@pytest.mark.parametrize("how", ["empty", "1x1", "truncated JPEG", pytest.param("garbage", marks=pytest.mark.slow)])
 def test_one_bad_frame_is_skipped_named_and_counted(tmp_path: Path, how: str) -> None:
     tum = short_tum(tmp_path / "tum", FRAMES)
     bad = _frame_paths(tum)[BAD_AT]

@@ -145,18 +145,14 @@ def claim_output_folder(
     existing = nearest_existing(target)
     if not existing.is_dir():
         raise OutputError(f"-o {given}: {existing} is a file, not a folder: give a folder path")
-    created = False
-    if not target.exists():
-        _require_free_space(given, existing, min_free_bytes)
-        created = _create(given, target)
-    lock = _lock(given, target, created)
+    created = not target.exists() and _create(given, target, existing)
+    lock = _lock(given, target)
     try:
         remove_stale_staging(target)
         if kind == "run":
             _clear_earlier_run(given, target, overwrite)
         _probe(given, target)
-        if not created:
-            _require_free_space(given, target, min_free_bytes)
+        _require_free_space(given, target, min_free_bytes)
     except BaseException:
         ClaimedFolder(target, lock, created).release()
         raise
@@ -171,7 +167,7 @@ def nearest_existing(path: Path) -> Path:
     return path
 
 
-def _create(given: Path, target: Path) -> bool:
+def _create(given: Path, target: Path, existing: Path) -> bool:
     """Make the missing folder; False when another run made it just now (then the lock decides)."""
     try:
         target.mkdir(parents=True)
@@ -179,12 +175,12 @@ def _create(given: Path, target: Path) -> bool:
         return False
     except OSError as err:
         raise OutputError(
-            f"-o {given}: cannot create {target} ({describe_os_error(err)}): {os_error_fix(err, target)}"
+            f"-o {given}: cannot write in {existing} ({describe_os_error(err)}): {os_error_fix(err, existing)}"
         ) from None
     return True
 
 
-def _lock(given: Path, target: Path, created: bool) -> FolderLock:
+def _lock(given: Path, target: Path) -> FolderLock:
     """The folder's lock, or the one-line refusal naming the run that holds it."""
     try:
         lock = FolderLock.take(target)
