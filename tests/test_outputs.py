@@ -75,3 +75,17 @@ def test_empty_run_still_writes(tmp_path) -> None:
     write_output_folder(_results(0), tmp_path)
     assert np.load(tmp_path / "trajectory.npy").shape == (0, 4, 4)
     assert (tmp_path / "trajectory_tum.txt").read_text() == ""
+
+
+def test_a_file_system_that_refuses_chmod_still_gets_every_file(tmp_path, monkeypatch) -> None:
+    """FAT and exFAT SD cards answer chmod with EPERM: the modes are theirs, the files still ours."""
+    import errno
+    import os
+
+    def refuse(_path, _mode):
+        raise PermissionError(errno.EPERM, "Operation not permitted")
+
+    monkeypatch.setattr(os, "chmod", refuse)
+    written = write_output_folder(_results(3), tmp_path / "card")
+    assert {path.name for path in written} == {path.name for path in (tmp_path / "card").iterdir()}
+    assert "summary.json" in {path.name for path in written} and "depths.npy" in {path.name for path in written}

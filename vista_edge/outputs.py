@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import io
 import logging
-import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,7 +28,7 @@ from vista_edge.errors import OutputError
 from vista_edge.formats.tum import write_tum
 from vista_edge.output_folder import describe_os_error, os_error_fix
 from vista_edge.pointcloud import write_keyframes_ply
-from vista_edge.staging import publish, staged_folder
+from vista_edge.staging import publish, share, staged_folder
 from vista_edge.trajectory import Trajectory
 
 log = logging.getLogger("vista_edge.outputs")
@@ -176,7 +175,7 @@ def _write_all(
         try:
             with open(path, "wb") as handle:
                 writer(handle)
-            os.chmod(path, FILE_MODE)
+            share(path, FILE_MODE)
             written.append(name)
         except OSError as err:
             path.unlink(missing_ok=True)

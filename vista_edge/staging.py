@@ -15,6 +15,7 @@ later run removes a leftover staging folder only when nobody holds its lock.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import fcntl
 import os
@@ -89,11 +90,17 @@ def holder_pid(folder: Path) -> int | None:
     return None
 
 
+def share(path: Path, mode: int) -> None:
+    """`chmod` where the file system keeps modes; FAT and exFAT cards refuse it (EPERM) and fix them."""
+    with contextlib.suppress(PermissionError, NotImplementedError):
+        os.chmod(path, mode)
+
+
 def new_staging(target: Path, kind: str = "") -> tuple[Path, FolderLock]:
     """A fresh, locked, hidden folder inside `target` (created), e.g. kind "keyframes-" for a spill."""
     target.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=STAGING_MARK + kind, dir=target))
-    os.chmod(staging, FOLDER_MODE)
+    share(staging, FOLDER_MODE)
     lock = FolderLock.take(staging)
     if lock is None:  # a folder made just now: nobody else can hold it
         raise OutputError(f"{staging} is locked by another process: choose another -o")
