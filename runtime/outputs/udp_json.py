@@ -35,7 +35,9 @@ def parse_udp_target(text: str) -> Endpoint:
         raise LinkError(f"bad --udp-json address {text!r}: use HOST:PORT, e.g. 127.0.0.1:9870")
     port = text.partition(":")[2]
     if not port.isdigit() or not 0 < int(port) < 65536:
-        raise LinkError(f"bad --udp-json port {port!r} in {text!r}: give a port from 1 to 65535, e.g. 127.0.0.1:9870")
+        raise LinkError(
+            f"bad --udp-json port {port!r} in {text!r}: use HOST:PORT with a port from 1 to 65535, e.g. 127.0.0.1:9870"
+        )
     return parse_endpoint(f"udpout:{text}")
 
 
