@@ -144,20 +144,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     viz = viz_options(args, config)  # a bad --viz or rerun_* key: one line before anything opens
     check_ros_options(args)
     announce(PROGRAM, "start")
-    remove_earlier_recording(viz, args.overwrite)
-    prepare_output_folder(args.output, overwrite=args.overwrite)
-    if args.ros2_bag:
-        from runtime.outputs.ros2_bag import check_bag_target
+    claim = prepare_output_folder(args.output, overwrite=args.overwrite)  # held (locked) to the end of the run
+    try:
+        remove_earlier_recording(viz, args.overwrite)
+        if args.ros2_bag:
+            from runtime.outputs.ros2_bag import check_bag_target
 
-        check_bag_target(args.ros2_bag, overwrite=args.overwrite)  # before the input opens
-    from runtime.viz.logger import start_viz
+            check_bag_target(args.ros2_bag, overwrite=args.overwrite)  # before the input opens
+        from runtime.viz.logger import start_viz
 
-    viewer = start_viz(viz, config.point_conf_thres)  # ports and files open here; None: rerun never imported
-    if wants_live(args):
-        from runtime.live.app import run_live
+        viewer = start_viz(viz, config.point_conf_thres)  # ports and files open here; None: rerun never imported
+        if wants_live(args):
+            from runtime.live.app import run_live
 
-        return run_live(args, viz=viewer)  # the same deferred stop path: the live loop checks the signals itself
-    return run(args, viewer)
+            return run_live(args, viz=viewer)  # the same deferred stop path: the live loop checks the signals itself
+        return run(args, viewer)
+    finally:
+        claim.release()
 
 
 def run(args: argparse.Namespace, viz: Any = None) -> int:
@@ -217,6 +220,8 @@ def run(args: argparse.Namespace, viz: Any = None) -> int:
     failure = input_error(source) or (ros.bag.error if ros is not None else None)
     if failure:
         raise failure if isinstance(failure, InputError) else OutputError(failure)
+    if getattr(source, "failure", None):  # too many bad frames: written like a stop, then exit 2
+        raise InputError(source.failure)
     return code
 
 
@@ -236,15 +241,18 @@ def finish_run(
     args: argparse.Namespace, sequence: Any, source: Any, signals: Any, shown: Any, ros: Any, start: float
 ) -> int:
     """Final PGO, the output folder, the last lines, the view's and the bag's final map; the exit code."""
+    from runtime.sources.recorded import bad_frame_summary
     from vista_edge.outputs import collect_results, write_output_folder
 
     abandoned = final_pgo(sequence.slam)
     wall = time.perf_counter() - start
     slam = sequence.slam
     summary = run_summary(slam, wall, signals.first is not None, sequence.restarted_in_stride, args.model)
-    summary["stopped_by"] = signals.first or "end of input"
+    failure = getattr(source, "failure", None)  # too many bad frames: written like a stop, then exit 2
+    summary["stopped_by"] = signals.first or ("too many bad frames" if failure else "end of input")
     summary["final_pgo_abandoned"] = abandoned
     summary["max_view_num_reached_at_frame"] = sequence.cap_frame
+    summary.update(bad_frame_summary(source))
     names = source.view_names() if hasattr(source, "view_names") else []
     announce(PROGRAM, "write")
     write_output_folder(collect_results(slam, names, summary), args.output)  # stop signals wait for it
@@ -253,7 +261,7 @@ def finish_run(
         stats = slam.stats()
         print(
             f"{PROGRAM}: {stats.keyframes} keyframes of {stats.frames} frames, {stats.loops_accepted} loops, "
-            f"{wall:.1f} s -> {args.output}/",
+            f"{wall:.1f} s{skipped_line(summary['bad_frames'])} -> {args.output}/",
             file=sys.stderr,
         )
         if "remote" in summary:
@@ -268,6 +276,11 @@ def finish_run(
     if shown is not None:
         shown.finish(slam)  # the view's map snaps to the final poses, once the outputs are safe
     return signals.exit_code
+
+
+def skipped_line(bad_frames: int) -> str:
+    """`, N bad frames skipped` for the final line, or nothing."""
+    return f", {bad_frames} bad frame{'s' * (bad_frames != 1)} skipped" if bad_frames else ""
 
 
 def final_pgo(slam: Any) -> bool:
