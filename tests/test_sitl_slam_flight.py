@@ -147,6 +147,9 @@ def test_a_slam_flight_in_lock_step_stays_fused_and_follows_the_truth(tmp_path, 
 
     summary = json.loads((out / "live_summary.json").read_text())
     print({k: summary[k] for k in ("frames", "tracked", "lost", "keyframes", "resets", "resets_by_reason")})
+    # every tracked frame reached the flight controller; the untracked ones are the start-up's (the
+    # first keyframe's latency: no pose in unknown units is ever sent) and are not sent as vision
     assert (
-        summary["tracked"] >= 0.8 * summary["frames"] and summary["links"]["mavlink"]["count"] >= summary["frames"] - 2
+        summary["tracked"] >= 0.9 * summary["frames"]
+        and summary["links"]["mavlink"]["count"] >= summary["tracked"] - 2
     )

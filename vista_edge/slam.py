@@ -48,7 +48,7 @@ from vista_edge.spill import Spill, resolve
 from vista_edge.stage_timer import STAGES, StageTimer
 
 log = logging.getLogger("vista_edge.slam")
-BOOTSTRAP_S = 0.15  # live: a camera gets its second keyframe (and so its first pointmap) by this, moving or not
+BOOTSTRAP_S = 0.5  # live: a still camera gets its second keyframe (and so its first pointmap) after this
 ACTIVE_VIEWS = 60  # keyframes kept in RAM with a spill: the deferred work, the PGO window and the tracker's
 
 
