@@ -62,6 +62,7 @@ class PassCheck:
         self._views: dict[int, OdometryPose] = {}
         self.contradicted = 0  # passes rejected or replaced
         self.replaced = 0  # of them, adjacent passes whose pose became the odometry's
+        self.placed: set[int] = set()  # views whose first pass was placed by the odometry
 
     def frame(self, odometry: OdometryPose | None) -> None:
         """The odometry of the frame about to be offered to the keyframe rule."""
@@ -94,4 +95,6 @@ class PassCheck:
         replacement = np.eye(4)
         replacement[:3, :3] = odometry_ij[:3, :3]
         replacement[:3, 3] = odometry_ij[:3, 3] * units
+        if i - j == 1:
+            self.placed.add(i)
         return Verdict(False, replacement, rotation)

@@ -81,6 +81,14 @@ class SlamBackend:
         queue is within bounds — loop searches and PGOs are not shed, so past the bound they run first."""
         return self.backlog == 0 or (urgent and self.backlog <= self.max_queued)
 
+    def _pose_conf(self, view_id: int) -> float:
+        """How far the anchor's pose can be trusted: its first pass's confidence, or full when the
+        odometry placed it (its pass contradicted the odometry: the pose is the odometry's)."""
+        check = self.slam.pass_check
+        if check is not None and view_id in check.placed:
+            return 1.0
+        return self.slam.first_pass_confidence(view_id)
+
     def take_frame(self, frame: Frame, chosen_ns: int | None = None) -> MapSnapshot | None:
         """Offer a frame to the keyframe rule; a snapshot with its anchor when it became a keyframe."""
         chosen_ns = time.monotonic_ns() if chosen_ns is None else chosen_ns
@@ -99,7 +107,7 @@ class SlamBackend:
                     conf=keyframe.conf.astype(np.float32),
                     K=np.asarray(keyframe.K, dtype=np.float64),
                     world_T_cam=self.slam.first_node_pose(step.view_id).copy(),
-                    pose_conf=self.slam.first_pass_confidence(step.view_id),
+                    pose_conf=self._pose_conf(step.view_id),
                     capture_ns=frame.timestamp_ns,
                     chosen_ns=chosen_ns,
                 )

@@ -21,7 +21,7 @@ from __future__ import annotations
 import time
 from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -30,7 +30,6 @@ from runtime.live.frames import invert_rigid
 from runtime.tracking.alignment import Alignment, AnchorSample, depth_ratio
 from runtime.tracking.camera import ViewMapping
 from runtime.tracking.odometry import FrameRecord, Odometry, OdometryParams
-from runtime.tracking.pnp import project
 from vista_edge.frontend import IMAGE_SIZE
 from vista_edge.pass_check import OdometryPose
 
@@ -113,12 +112,12 @@ class LiveTracker:
             # (its frame's tracks that are still alive), aligned by this keyframe from the start
             if vo.start_from_depth(record, world_depth):
                 self.depth_starts += 1
-                start = FrameRecord(record.capture_ns, np.eye(4), vo.session, record.ids, record.uv)
+                start = replace(record, cam_T_world=np.eye(4), session=vo.session)
                 self._sample(anchor, start, 1.0)
             return
         if unreachable:
             return
-        ratio = depth_ratio(world_depth, self._vo_depth(record))
+        ratio = depth_ratio(world_depth, record.depth)
         if ratio is None:
             return
         vo.add_depth(record, world_depth / ratio)
@@ -174,14 +173,6 @@ class LiveTracker:
         ok = valid[r, c]
         values = np.where(ok, anchor.depth[r, c], np.nan)
         depth[inside] = values
-        return depth
-
-    def _vo_depth(self, record: FrameRecord) -> np.ndarray:
-        local = self.odometry.map
-        has, row = local.lookup(record.ids)
-        depth = np.full(len(record.ids), np.nan)
-        use = has & ~local.weak[row]
-        depth[use] = project(record.cam_T_world, local.points[row[use]], self.odometry.K)[1]
         return depth
 
     def _result(

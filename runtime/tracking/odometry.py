@@ -65,13 +65,14 @@ class OdometryParams:
 
 @dataclass(frozen=True)
 class FrameRecord:
-    """What the odometry knew of one frame: its pose (None if lost), session, and its tracks."""
+    """What the odometry knew of one frame: its pose (None if lost), session, its tracks and their depths."""
 
     capture_ns: int
     cam_T_world: np.ndarray | None
     session: int
     ids: np.ndarray
     uv: np.ndarray
+    depth: np.ndarray  # (N,) each track's point depth in this camera then (NaN: none, or a guessed one)
 
 
 @dataclass(frozen=True)
@@ -357,8 +358,11 @@ class Odometry:
         for keyframe in local.keyframes:  # the frames that started the session now have poses in it
             record = self.history.get(keyframe.capture_ns)
             if record is not None:
+                has, row = local.lookup(record.ids)
+                depth = np.full(len(record.ids), np.nan)
+                depth[has] = project(keyframe.cam_T_world, local.points[row[has]], self.K)[1]
                 self.history[keyframe.capture_ns] = replace(
-                    record, cam_T_world=keyframe.cam_T_world, session=self.session
+                    record, cam_T_world=keyframe.cam_T_world, session=self.session, depth=depth
                 )
 
     def _recover(self, grey: np.ndarray, capture_ns: int) -> OdometryFrame:
@@ -448,7 +452,16 @@ class Odometry:
         return start
 
     def _remember(self, capture_ns: int, cam_T_world: np.ndarray | None) -> None:
-        self.history[capture_ns] = FrameRecord(capture_ns, cam_T_world, self.session, self._tracks.ids, self._tracks.uv)
+        """This frame's record, with its tracks' depths then: a keyframe arriving seconds later compares
+        its depth with these, long after the points themselves left the window."""
+        depth = np.full(len(self._tracks), np.nan)
+        if cam_T_world is not None and self.map is not None:
+            has, row = self.map.lookup(self._tracks.ids)
+            firm = has.copy()
+            firm[has] = ~self.map.weak[row[has]]  # a guessed depth says nothing about the scale
+            depth[firm] = project(cam_T_world, self.map.points[row[firm]], self.K)[1]
+        record = FrameRecord(capture_ns, cam_T_world, self.session, self._tracks.ids, self._tracks.uv, depth)
+        self.history[capture_ns] = record
         while len(self.history) > self.params.history_frames:
             self.history.popitem(last=False)
 
