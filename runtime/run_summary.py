@@ -19,6 +19,7 @@ def run_summary(slam: Any, wall: float, interrupted: bool, restarted: bool, mode
         "loops_rejected": stats.loops_rejected,
         "passes_rejected": stats.passes_rejected,
         "pgo_runs": stats.pgo_runs,
+        "robust": slam.robust_summary(),
         "stage_seconds": dict(stats.stage_seconds),
         "wall_seconds": wall,
         "fps": stats.frames / wall if wall > 0 else 0.0,

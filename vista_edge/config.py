@@ -49,6 +49,9 @@ class SlamConfig:
     # vista-edge keys
     pgo: bool = True
     loop_closure: bool = True
+    # wrong passes do not bend the map: consistency checks before a pass enters the graph and
+    # data-driven outlier weights in every PGO (vista_edge.posegraph.outliers); false = the official graph
+    robust: bool = True
     # official keys of the desktop run, kept so that none is silently dropped: output_dir is the
     # output folder when -o is not given; the CLI refuses the others in one line each (runtime/run_config.py)
     output_dir: str | None = None

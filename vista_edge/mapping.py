@@ -167,6 +167,7 @@ class ViewGraph:
         self.edge_count = 0
         self._backend_ids: list[int] = []
         self._pending_edges: list[tuple[str, int, int, object, float]] = []
+        self.pass_edges: list[tuple[int, int, int]] = []  # (view i, view j, backend edge id) per pass
 
     @property
     def view_count(self) -> int:
@@ -210,14 +211,33 @@ class ViewGraph:
             for node in range(len(self._backend_ids), len(self.node_poses)):
                 self.node_poses[node] = nearest_similarity(self.node_poses[node])
                 self._backend_ids.append(self.backend.add_node(self.node_views[node], self.node_poses[node]))
-            for kind, a, b, measurement, conf in self._pending_edges:
-                a, b = self._backend_ids[a], self._backend_ids[b]
+            for kind, a_local, b_local, measurement, conf in self._pending_edges:
+                a, b = self._backend_ids[a_local], self._backend_ids[b_local]
                 if kind == "scale":
                     self.backend.add_scale_edge(a, b, measurement, conf)
                 else:
-                    self.backend.add_pose_edge(a, b, measurement, conf, loop=kind == "loop")
+                    edge = self.backend.add_pose_edge(a, b, measurement, conf, loop=kind == "loop")
+                    self.pass_edges.append((self.node_views[a_local], self.node_views[b_local], edge))
         self.edge_count += len(self._pending_edges)
         self._pending_edges.clear()
+
+    def implied_pose(self, i: int, j: int, pair: PairResult) -> tuple[np.ndarray, float]:
+        """(world_T_cam Sim(3) of view i as pass (i, j) places it from view j's current pose, median depth).
+
+        View j's node of this pass would be its first node scaled by the depth ratio (as `add_pass`
+        makes it), and i sits at that node times T_ij. The median depth of view i's pointmap, in
+        world units, gives the pass's disagreements a scale. Nothing is added to the graph.
+        """
+        record = self.views[j]
+        first = record.first_maps()
+        if first is None:  # j's first node: it starts at the identity (view 0)
+            world_T_j = np.eye(4)
+        else:
+            scale, _ = depth_scale(pair.pts3d_j[..., 2], pair.conf_j, first.depth, first.conf)
+            world_T_j = self.node_poses[record.nodes[0]] @ sim3_scale(scale)
+        world_T_i = world_T_j @ pair.pose_ij.astype(np.float64)
+        world_per_unit = float(np.cbrt(np.linalg.det(world_T_j[:3, :3])))
+        return world_T_i, float(np.median(pair.pts3d_i[..., 2])) * world_per_unit
 
     def _add_node(self, view: int, partner: int, depth: np.ndarray, conf: np.ndarray, shared_K: PassIntrinsics) -> int:
         record = self.views[view]

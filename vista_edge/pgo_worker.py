@@ -9,17 +9,23 @@ and the loop edges it covered are reported (`loops_merged`), only when its resul
 
 from __future__ import annotations
 
+import dataclasses
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from vista_edge.mapping import ViewGraph
+
+if TYPE_CHECKING:  # the backend is imported only when a graph is optimised
+    from vista_edge.posegraph import OptimizeReport, OutlierModel
 
 
 class PgoScheduler:
     """Runs the backend's optimisation for a `ViewGraph`; tracks run count and duration."""
 
-    def __init__(self, graph: ViewGraph, *, background: bool = False) -> None:
+    def __init__(self, graph: ViewGraph, *, background: bool = False, outliers: OutlierModel | None = None) -> None:
         self.graph = graph
+        self.outliers = outliers  # None: plain least squares (the official cost)
+        self.last_report: OptimizeReport | None = None
         self.runs = 0
         self.last_seconds = 0.0
         self.edges_at_last_full_run = 0
@@ -30,9 +36,9 @@ class PgoScheduler:
         self._full_submitted = False
         self._edges_submitted = 0
         if background and graph.backend is not None:
-            from vista_edge.posegraph import AsyncOptimizer
+            from vista_edge.posegraph import AsyncOptimizer, LMParams
 
-            self._async = AsyncOptimizer(graph.backend)
+            self._async = AsyncOptimizer(graph.backend, dataclasses.replace(LMParams.realtime(), outliers=outliers))
 
     @property
     def busy(self) -> bool:
@@ -54,7 +60,8 @@ class PgoScheduler:
         self._started = time.perf_counter()
         self._loops_submitted, self._full_submitted, self._edges_submitted = loops, free_nodes is None, edges
         if self._async is None:
-            backend.optimize(free=free)
+            robust = {} if self.outliers is None else {"outliers": self.outliers}
+            self.last_report = backend.optimize(free=free, **robust)
             self.graph.pull_poses()
             self._finished(self._started)
         return True
@@ -68,15 +75,21 @@ class PgoScheduler:
 
     def merge_finished(self) -> bool:
         """Fold in a finished background run; True when poses changed."""
-        if self._async is None or self._async.poll() is None:
+        if self._async is None:
             return False
+        report = self._async.poll()
+        if report is None:
+            return False
+        self.last_report = report
         self.graph.pull_poses()
         self._finished(self._started)
         return True
 
     def wait(self) -> None:
         """Block until a background run has finished and merged."""
-        if self._async is not None and self._async.wait() is not None:
+        report = None if self._async is None else self._async.wait()
+        if report is not None:
+            self.last_report = report
             self.graph.pull_poses()
             self._finished(self._started)
 

@@ -50,6 +50,7 @@ from vista_edge.stage_timer import STAGES, StageTimer
 log = logging.getLogger("vista_edge.slam")
 BOOTSTRAP_S = 0.5  # live: a still camera gets its second keyframe (and so its first pointmap) after this
 ACTIVE_VIEWS = 60  # keyframes kept in RAM with a spill: the deferred work, the PGO window and the tracker's
+LOOP_CONFIRM_VIEWS = 10  # robust: a loop waits this many keyframes for a consistent loop to confirm it
 
 
 @dataclass(frozen=True)
@@ -171,7 +172,11 @@ class Slam:
             self._make_backend() if self.config.pgo else None,
             intrinsics_window=self.config.neighbor_edge_num + 1,
         )
-        self.pgo = PgoScheduler(self.graph, background=background_pgo)
+        self.pgo = PgoScheduler(self.graph, background=background_pgo, outliers=self._outlier_model())
+        # robust: neighbour passes of the newest keyframe held for their cycle check, loops for PCM
+        self._held: list[tuple[int, PairResult]] = []
+        self._left_out: list[tuple[int, int]] = []  # passes the consistency checks kept out of the graph
+        self._loop_gate = self._make_loop_gate()
         self._deferred: deque[tuple[int, str, Callable[[], None]]] = deque()  # (view, kind, unit) in order
         self._passes_shed = 0
         self._first_pass_conf: list[float] = []  # per view: pose confidence of its first pass
@@ -217,6 +222,20 @@ class Slam:
             loop_nms=cfg.loop_nms,
             loop_cand_thresh_neighbor=cfg.loop_cand_thresh_neighbor,
         )
+
+    def _outlier_model(self) -> object | None:
+        if not (self.config.robust and self.config.pgo):
+            return None
+        from vista_edge.posegraph import OutlierModel
+
+        return OutlierModel()
+
+    def _make_loop_gate(self) -> object | None:
+        if not self.config.robust:
+            return None
+        from vista_edge.loops.consistency import LoopGate, Thresholds
+
+        return LoopGate(Thresholds(), window=LOOP_CONFIRM_VIEWS)
 
     @staticmethod
     def _make_backend() -> object:
@@ -406,6 +425,56 @@ class Slam:
             if not verdict.agrees:  # the chain needs the new view's node: placed by the odometry
                 self.pass_check.replaced += 1
                 pair = dataclasses.replace(pair, pose_ij=verdict.pose_ij.astype(pair.pose_ij.dtype))
+        if self._loop_gate is not None and is_loop:
+            self._offer_loop(i, j, pair)
+        elif self._loop_gate is not None and not self.live:
+            self._hold_neighbour(i, j, pair)
+        else:
+            self._insert(i, j, pair, is_loop)
+        return float(pair.conf_ij)
+
+    def _hold_neighbour(self, i: int, j: int, pair: PairResult) -> None:
+        """Robust, recorded: hold view i's neighbour passes; after the last (j = i-1) keep the consistent ones.
+
+        Passes are added in their official order; one that disagrees with the view's other passes
+        is left out (`vista_edge.loops.consistency.check_neighbours`), so a wrong first pass never
+        places the view (and every view chained after it).
+        """
+        from vista_edge.loops.consistency import check_neighbours
+
+        self._held.append((j, pair))
+        if j != i - 1:
+            return
+        held, self._held = self._held, []
+        with self.timer.stage("graph"):
+            placed = [self.graph.implied_pose(i, partner, partner_pair) for partner, partner_pair in held]
+            keep = check_neighbours([p for p, _ in placed], [d for _, d in placed], self._loop_gate.thresholds)
+        for (partner, partner_pair), kept in zip(held, keep, strict=True):
+            if kept:
+                self._insert(i, partner, partner_pair, False)
+            else:
+                self._left_out.append((i, partner))
+                log.debug("leave out pass (%d, %d): it disagrees with the view's other passes", i, partner)
+
+    def _offer_loop(self, i: int, j: int, pair: PairResult) -> None:
+        """Robust: a loop enters the graph once a nearby loop agrees with it (PCM), or when it needs no correction."""
+        gate = self._loop_gate
+        with self.timer.stage("graph"):
+            placement, depth = self.graph.implied_pose(i, j, pair)
+            current = self.graph.node_poses[self.graph.views[i].nodes[0]]
+            ready = gate.offer(i, j, placement, current, depth, (i, j, pair))
+        for loop_i, loop_j, loop_pair in ready:
+            self._insert(loop_i, loop_j, loop_pair, True)
+        self._expire_loops(i)
+
+    def _expire_loops(self, newest_view: int | None) -> None:
+        """Unconfirmed loops older than the window (all, at the end) are left out."""
+        for loop in self._loop_gate.expire(newest_view):
+            self._left_out.append((loop.i, loop.j))
+            log.debug("leave out loop (%d, %d): no loop agreed with it", loop.i, loop.j)
+
+    def _insert(self, i: int, j: int, pair: PairResult, is_loop: bool) -> None:
+        """Add an accepted pass (i, j) to the graph."""
         with self.timer.stage("graph"):
             self.graph.add_pass(i, j, pair, functools.partial(_shared_intrinsics, pair), is_loop=is_loop)
         if is_loop:
@@ -414,7 +483,6 @@ class Slam:
             log.debug("accept loop edge (%d, %d): pose conf %.3f", i, j, pair.conf_ij)
         else:
             log.debug("accept pass (%d, %d): pose conf %.3f", i, j, pair.conf_ij)
-        return float(pair.conf_ij)
 
     def _optimize(self, *, full: bool, window: int | None = None) -> bool:
         """Windowed (or full) PGO; False when `pgo: false`, nothing to optimise, or the worker is busy.
@@ -445,6 +513,8 @@ class Slam:
             self._deferred.clear()
         while self._deferred:
             self.run_deferred()
+        if self._loop_gate is not None:
+            self._expire_loops(None)
         self.pgo.wait()
         if self.graph.edge_count > self.pgo.edges_at_last_full_run or self._loop_views:
             self._optimize(full=True)
@@ -521,6 +591,30 @@ class Slam:
             last_pgo_seconds=self.pgo.last_seconds,
             stage_seconds={stage: self.timer.seconds(stage) for stage in STAGES},
         )
+
+    def pass_outcomes(self) -> list[tuple[int, int, float]]:
+        """(i, j, weight) of every pass that passed the confidence test: 0 when a consistency check left it
+        out, else the outlier weight the last PGO covering it gave (1 = full weight, also when robust is off).
+        """
+        weights = self.graph.backend.outlier_weights() if self.graph.backend is not None else None
+        kept = [(i, j, 1.0 if weights is None else float(weights[edge])) for i, j, edge in self.graph.pass_edges]
+        return kept + [(i, j, 0.0) for i, j in self._left_out]
+
+    def robust_summary(self) -> dict[str, int | bool]:
+        """What the robust graph did, for summary.json: passes left out by the checks, down-weighted by PGO."""
+        loop_reach = self.config.neighbor_edge_num
+        left_loops = sum(i - j > loop_reach for i, j in self._left_out)
+        weights = np.array([w for _, _, w in self.pass_outcomes()[: len(self.graph.pass_edges)]])
+        reject = 0.1
+        if self.pgo.outliers is not None:
+            reject = self.pgo.outliers.reject_weight
+        return {
+            "enabled": self.config.robust,
+            "inconsistent_neighbour_passes": len(self._left_out) - left_loops,
+            "inconsistent_loops": left_loops,
+            "pgo_downweighted_passes": int(np.sum(weights < 1.0)),
+            "pgo_rejected_passes": int(np.sum(weights < reject)),
+        }
 
     def loop_edges(self) -> list[tuple[int, int]]:
         """Accepted (i, j) view pairs further apart than the neighbour window (for plots)."""

@@ -1,7 +1,8 @@
 """The ViSTA Sim(3) pose graph: nodes (one per view per accepted pass), pose edges and scale edges.
 
 Conventions (OFFICIAL_FACTS §4): a node is N = world_T_cam = [[sR, t], [0, 1]]; edge (a, b, E) has
-residual Log(E · N_a⁻¹ · N_b) and is satisfied exactly when N_a = N_b · E; cost = Σ wᵀ r².
+residual Log(E · N_a⁻¹ · N_b) and is satisfied exactly when N_a = N_b · E; cost = Σ wᵀ r² (rᵀΩr for
+relative edges with a full information matrix, `add_relative_edge`).
 Thread-safe: every method takes the graph's lock, and `snapshot` / `apply` let the optimiser run
 in another thread (see `AsyncOptimizer`). Nodes and edges are stored in NumPy arrays that grow by
 doubling (`_Column`), so snapshots are slices, not list conversions. Optimisation itself is the pure
@@ -61,6 +62,9 @@ class PoseGraph:
         self._measurements = _Column((4, 4), np.float64)
         self._weights = _Column((7,), np.float64)
         self._loop = _Column((), bool)
+        self._kind = _Column((), np.int8)
+        self._outlier_weight = _Column((), np.float64)  # of the last optimisation that covered the edge
+        self._information: dict[int, np.ndarray] = {}  # edges with a full 7x7 information matrix
 
     # ---- building -------------------------------------------------------------------------------
     def add_node(self, view: int, world_T_cam: np.ndarray) -> int:
@@ -77,12 +81,45 @@ class PoseGraph:
 
         For the official pass (i, j) with relative pose T_ij (camera i in camera j) this is
         add_pose_edge(node_i, node_j, T_ij, conf). Weight = conf on all 7 residual components.
-        `loop=True` marks a loop-closure edge (the only ones a robust kernel acts on).
+        `loop=True` marks a loop-closure edge (the only ones a fixed `RobustKernel` acts on); the
+        data-driven outlier weighting (`LMParams.outliers`) acts on every pose edge.
         """
         with self._lock:
             a = validation.node_id("a", a, len(self._poses))
             b = validation.node_id("b", b, len(self._poses))
-            return self._add_edge(a, b, validation.rigid("b_T_a", b_T_a), validation.positive("conf", conf), None, loop)
+            kind = factors.EdgeKind.LOOP if loop else factors.EdgeKind.NEIGHBOUR
+            measurement = validation.rigid("b_T_a", b_T_a)
+            return self._add_edge(a, b, measurement, validation.positive("conf", conf), None, loop, kind)
+
+    def add_relative_edge(
+        self,
+        a: int,
+        b: int,
+        b_T_a: np.ndarray,
+        information: np.ndarray,
+        scale_information: float | None = None,
+        *,
+        trusted: bool = True,
+    ) -> int:
+        """Relative Sim(3) edge with a full information matrix: satisfied when pose(a) == pose(b) @ b_T_a.
+
+        For odometry (visual odometry between keyframes). `b_T_a` is a 4x4 similarity whose
+        translation is in node b's units. `information` is 7x7 in the residual's tangent order
+        (rho: translation, phi: rotation, sigma: log scale), or 6x6 (rho, phi) with
+        `scale_information` for sigma; cost rᵀΩr with r = Log(b_T_a · N_a⁻¹ · N_b). `trusted`
+        edges (the default) are never down-weighted by the outlier weighting; `trusted=False`
+        lets it weigh the edge like a neighbour pass.
+        """
+        with self._lock:
+            a = validation.node_id("a", a, len(self._poses))
+            b = validation.node_id("b", b, len(self._poses))
+            measurement = validation.similarity("b_T_a", b_T_a)
+            omega = validation.information(information, scale_information)
+            kind = factors.EdgeKind.TRUSTED if trusted else factors.EdgeKind.NEIGHBOUR
+            edge = self._add_edge(a, b, measurement, 1.0, None, False, kind)
+            self._weights.view[edge] = np.diag(omega)
+            self._information[edge] = omega
+            return edge
 
     def add_scale_edge(self, a: int, b: int, scale: float, conf: float) -> int:
         """Scale edge: satisfied when pose(a) == pose(b) @ Sim3(I, 0, scale).
@@ -95,10 +132,20 @@ class PoseGraph:
             b = validation.node_id("b", b, len(self._poses))
             s = validation.positive("scale", scale)
             measurement = np.diag([s, s, s, 1.0])
-            return self._add_edge(a, b, measurement, SCALE_EDGE_POSE_WEIGHT, validation.positive("conf", conf), False)
+            scale_conf = validation.positive("conf", conf)
+            return self._add_edge(
+                a, b, measurement, SCALE_EDGE_POSE_WEIGHT, scale_conf, False, factors.EdgeKind.TRUSTED
+            )
 
     def _add_edge(
-        self, a: int, b: int, measurement: np.ndarray, pose_weight: float, scale_weight: float | None, loop: bool
+        self,
+        a: int,
+        b: int,
+        measurement: np.ndarray,
+        pose_weight: float,
+        scale_weight: float | None,
+        loop: bool,
+        kind: factors.EdgeKind,
     ) -> int:
         if a == b:
             raise GraphError(f"edge from node {a} to itself: an edge needs two different nodes")
@@ -110,6 +157,8 @@ class PoseGraph:
         self._measurements.append(measurement)
         self._weights.append(weight)
         self._loop.append(bool(loop))
+        self._kind.append(int(kind))
+        self._outlier_weight.append(1.0)
         return len(self._edge_a) - 1
 
     # ---- reading --------------------------------------------------------------------------------
@@ -149,20 +198,34 @@ class PoseGraph:
     def edges(self) -> factors.EdgeSet:
         """All edges as arrays (copies)."""
         with self._lock:
+            information = None
+            if self._information:
+                weights = self._weights.view
+                information = np.zeros((len(weights), 7, 7))
+                information[:, np.arange(7), np.arange(7)] = weights
+                ids = np.fromiter(self._information, dtype=np.int64, count=len(self._information))
+                information[ids] = np.stack(list(self._information.values()))
             return factors.EdgeSet(
                 self._edge_a.view.copy(),
                 self._edge_b.view.copy(),
                 self._measurements.view.copy(),
                 self._weights.view.copy(),
                 self._loop.view.copy(),
+                self._kind.view.copy(),
+                information,
             )
+
+    def outlier_weights(self) -> np.ndarray:
+        """Per edge (E,): the outlier weight the last optimisation covering it gave (1 = full, or never weighed)."""
+        with self._lock:
+            return self._outlier_weight.view.copy()
 
     def cost(self) -> float:
         """Σ wᵀ r² over all edges at the current poses (no robust kernel)."""
         edges = self.edges()
         if len(edges) == 0:
             return 0.0
-        return float(np.sum(factors.squared_norms(factors.residuals(self.poses(), edges), edges.weight)))
+        return float(np.sum(factors.edge_costs(factors.residuals(self.poses(), edges), edges)))
 
     # ---- optimisation ---------------------------------------------------------------------------
     def snapshot(self, free: Iterable[int] | None = None) -> GraphSnapshot:
@@ -185,6 +248,9 @@ class PoseGraph:
             correction = np.broadcast_to(np.eye(4), (self.num_nodes, 4, 4)).copy()
             correction[result.free_ids] = result.world_T_free @ sim3.inverse(result.world_T_free_before)
             self._poses.view[result.free_ids] = result.world_T_free  # the merge swaps values
+            if result.edge_weights is not None:
+                covered = np.flatnonzero(np.isfinite(result.edge_weights))
+                self._outlier_weight.view[covered] = result.edge_weights[covered]
             if self.num_nodes > n_old:
                 self._carry_new_nodes(n_old, correction)
 

@@ -1,6 +1,7 @@
 """Levenberg–Marquardt on the Sim(3) pose graph (GTSAM `LevenbergMarquardtOptimizer` structure).
 
-Cost F = Σₑ ρₑ(sₑ), sₑ = Σᵢ wᵢ rᵢ² (ρ = identity except on loop edges with a robust kernel).
+Cost F = Σₑ ρₑ(sₑ), sₑ = rₑᵀΩₑrₑ (Ω = diag(w) unless an edge has a full information matrix; ρ =
+identity except on loop edges with a fixed robust kernel; data-driven outlier weights are `irls`).
 Each iteration linearises, solves (H + λ·D) δ = -g with D = clip(diag H) (Marquardt scaling),
 updates the free nodes N ← Exp(δ)·N, and accepts the step only if the WEIGHTED cost decreased
 (the official code judges steps on the unweighted loss). λ follows Nielsen's rule on the gain
@@ -29,6 +30,7 @@ from vista_edge.posegraph.normal_equations import (
     SingularSystemError,
     resolve_solver,
 )
+from vista_edge.posegraph.outliers import OutlierModel
 from vista_edge.posegraph.robust import RobustKernel
 from vista_edge.posegraph.rows import map_rows
 
@@ -63,6 +65,8 @@ class LMParams:
     diag_min: float = 1e-6  # Marquardt diagonal clamp, as the official [1e-6, 1e32]
     diag_max: float = 1e32
     robust: RobustKernel = field(default_factory=RobustKernel)  # applied to loop edges only
+    # data-driven outlier weighting of neighbour and loop passes (`outliers`); None = plain least squares
+    outliers: OutlierModel | None = None
     # "auto": cholmod if installed, else frontal on large cores and splu on small ones; or one of
     # "cholmod", "frontal", "splu" (see `normal_equations`)
     linear_solver: str = "auto"
@@ -99,6 +103,11 @@ class OptimizeReport:
     num_free_nodes: int
     num_edges: int
     linear_solver: str = ""  # what factorised the core: "cholmod", "frontal" or "splu" ("" = nothing to do)
+    # outlier weighting (LMParams.outliers): reweighting rounds run, passes down-weighted (weight < 1)
+    # and rejected (weight < OutlierModel.reject_weight) at the end; 0 without it
+    robust_rounds: int = 0
+    downweighted: int = 0
+    rejected: int = 0
 
 
 class _Iterate:
@@ -108,7 +117,7 @@ class _Iterate:
         self.poses = world_T_nodes
         self.inverses = sim3.inverse(world_T_nodes)
         self.r = map_rows(lambda rows: factors.residuals(world_T_nodes, edges.subset(rows), self.inverses), len(edges))
-        self.s = factors.squared_norms(self.r, edges.weight)
+        self.s = factors.edge_costs(self.r, edges)
         self.cost = float(np.sum(np.where(edges.loop, kernel.rho(self.s), self.s)))
 
 
@@ -125,6 +134,7 @@ class _Linearization:
         irls = np.where(edges.loop, kernel.weight(at.s), 1.0)
         self._system, self._r = system, at.r
         self._weight = irls[:, None] * edges.weight
+        self._information = None if edges.information is None else irls[:, None, None] * edges.information
         self._b_inv = at.inverses[edges.b]
         self._blocks = None
         if with_blocks:
@@ -132,17 +142,24 @@ class _Linearization:
             self._blocks = system.blocks(edge_blocks)
         else:
             edge_gradients = map_rows(
-                lambda rows: factors.gradients_b(at.r[rows], self._weight[rows] * at.r[rows], self._b_inv[rows]),
-                len(edges),
+                lambda rows: factors.gradients_b(at.r[rows], self._weighted(rows), self._b_inv[rows]), len(edges)
             )
         self.g = system.gradient(edge_gradients)
 
+    def _weighted(self, rows: slice) -> np.ndarray:
+        """Ω·r of the edges in `rows`."""
+        information = None if self._information is None else self._information[rows]
+        return factors.weighted(self._r[rows], self._weight[rows], information)
+
     def _linearize_rows(self, rows: slice) -> tuple[np.ndarray, np.ndarray]:
-        """Per-edge gradients J_bᵀ(w∘r) and normal blocks J_bᵀ W J_b of the edges in `rows`."""
+        """Per-edge gradients J_bᵀ(Ω r) and normal blocks J_bᵀ Ω J_b of the edges in `rows`."""
         jacobian_b = factors.jacobians_b(self._r[rows], self._b_inv[rows])
-        weight = self._weight[rows]
-        edge_gradients = np.einsum("eji,ej->ei", jacobian_b, weight * self._r[rows])
-        return edge_gradients, np.swapaxes(jacobian_b, 1, 2) @ (weight[:, :, None] * jacobian_b)
+        edge_gradients = np.einsum("eji,ej->ei", jacobian_b, self._weighted(rows))
+        if self._information is None:
+            weighted_jacobian = self._weight[rows][:, :, None] * jacobian_b
+        else:
+            weighted_jacobian = self._information[rows] @ jacobian_b
+        return edge_gradients, np.swapaxes(jacobian_b, 1, 2) @ weighted_jacobian
 
     def blocks(self):
         if self._blocks is None:

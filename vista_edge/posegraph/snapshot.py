@@ -18,6 +18,7 @@ import numpy as np
 
 from vista_edge.errors import GraphError
 from vista_edge.posegraph import factors
+from vista_edge.posegraph.irls import reweighted_levenberg_marquardt
 from vista_edge.posegraph.lm import LMParams, OptimizeReport, StopReason, levenberg_marquardt
 
 
@@ -39,6 +40,8 @@ class LMResult:
 
     values: np.ndarray
     report: OptimizeReport
+    # outlier weight of every edge of the graph (1 = full weight; NaN: outside the free set, not optimised)
+    edge_weights: np.ndarray | None = None
 
     @property
     def iterations(self) -> int:
@@ -59,9 +62,15 @@ def optimize(graph: FactorGraph, initial: np.ndarray, params: LMParams | None = 
     if initial.shape != (graph.num_nodes, 4, 4):
         raise GraphError(f"initial has shape {initial.shape}: pass ({graph.num_nodes}, 4, 4) node poses")
     edges = graph.edges
+    params = params or LMParams()
     active = graph.free[edges.a] | graph.free[edges.b]
-    values, report = levenberg_marquardt(initial, graph.free, edges.subset(active), params or LMParams())
-    return LMResult(values, report)
+    if params.outliers is None:
+        values, report = levenberg_marquardt(initial, graph.free, edges.subset(active), params)
+        return LMResult(values, report)
+    values, report, active_weights = reweighted_levenberg_marquardt(initial, graph.free, edges.subset(active), params)
+    weights = np.full(len(edges), np.nan)
+    weights[active] = active_weights
+    return LMResult(values, report, weights)
 
 
 @dataclass(frozen=True)
@@ -91,6 +100,7 @@ class OptimizationResult:
     world_T_free_before: np.ndarray
     world_T_free: np.ndarray
     report: OptimizeReport
+    edge_weights: np.ndarray | None = None  # outlier weights of the snapshot's edges (None: no weighting ran)
 
 
 def optimize_snapshot(snapshot: GraphSnapshot, params: LMParams) -> OptimizationResult:
@@ -98,5 +108,10 @@ def optimize_snapshot(snapshot: GraphSnapshot, params: LMParams) -> Optimization
     result = optimize(snapshot.factor_graph, snapshot.world_T_nodes, params)
     free_ids = np.flatnonzero(snapshot.free)
     return OptimizationResult(
-        snapshot.num_nodes, free_ids, snapshot.world_T_nodes[free_ids].copy(), result.values[free_ids], result.report
+        snapshot.num_nodes,
+        free_ids,
+        snapshot.world_T_nodes[free_ids].copy(),
+        result.values[free_ids],
+        result.report,
+        result.edge_weights,
     )

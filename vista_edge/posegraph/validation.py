@@ -92,3 +92,29 @@ def view_id(value: object) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or int(value) < 0:
         raise GraphError(f"view must be a non-negative integer, got {value!r}")
     return int(value)
+
+
+def information(value: object, scale_information: float | None = None) -> np.ndarray:
+    """A 7x7 symmetric positive-definite information matrix (or 6x6 plus the scale's, block diagonal)."""
+    try:
+        omega = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise GraphError(f"information must be a numeric matrix, got {type(value).__name__}") from None
+    if omega.shape == (6, 6):
+        if scale_information is None:
+            raise GraphError("a 6x6 information needs scale_information (the log-scale's): pass both, or a 7x7")
+        full = np.zeros((7, 7))
+        full[:6, :6] = omega
+        full[6, 6] = positive("scale_information", scale_information)
+        omega = full
+    elif omega.shape != (7, 7):
+        raise GraphError(f"information must be 7x7 (rho, phi, sigma) or 6x6 (rho, phi), got shape {omega.shape}")
+    elif scale_information is not None:
+        raise GraphError("scale_information goes with a 6x6 information only: a 7x7 already holds it")
+    if not np.isfinite(omega).all():
+        raise GraphError("information contains NaN or inf: pass a finite matrix")
+    if not np.allclose(omega, omega.T, rtol=1e-9, atol=1e-12 * np.abs(omega).max()):
+        raise GraphError("information must be symmetric: pass (Ω + Ωᵀ)/2")
+    if np.linalg.eigvalsh(omega)[0] <= 0:
+        raise GraphError("information must be positive definite: every direction needs some weight")
+    return omega

@@ -1,0 +1,63 @@
+"""Iteratively reweighted LM: plain least squares first, then weights from the residuals, re-solved.
+
+Round 0 is the plain weighted least-squares optimum (what `robust: off` gives). Its residuals give
+each neighbour and loop pass a weight (`outliers.robust_weights`: a scale estimated from the data,
+a χ² threshold); LM re-solves with the passes' weights scaled, warm-started, and the weights are
+re-estimated at the new optimum, until none moves by more than `weight_tol`. On a clean graph no
+pass exceeds the threshold and the first reweighting changes nothing: the result is the plain
+optimum and costs one residual evaluation more. Each LM run is monotone on its own cost; the
+weights are those of an M-estimator with the flat-core Cauchy cost of `outliers`.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import replace
+
+import numpy as np
+
+from vista_edge.posegraph import factors
+from vista_edge.posegraph.lm import LMParams, OptimizeReport, levenberg_marquardt
+from vista_edge.posegraph.outliers import normalized_costs, robust_weights
+from vista_edge.posegraph.rows import map_rows
+
+
+def reweighted_levenberg_marquardt(
+    world_T_nodes: np.ndarray, free: np.ndarray, edges: factors.EdgeSet, params: LMParams
+) -> tuple[np.ndarray, OptimizeReport, np.ndarray]:
+    """(poses, report, final weight per edge (E,)); `params.outliers` must be set."""
+    model = params.outliers
+    plain = replace(params, outliers=None)
+    poses, first = levenberg_marquardt(world_T_nodes, free, edges, plain)
+    weights = np.ones(len(edges))
+    if first.num_free_nodes == 0 or len(edges) == 0:
+        return poses, first, weights
+    kinds = edges.kinds
+    totals = {"iterations": first.iterations, "rejected_steps": first.rejected_steps}
+    totals["factorizations"], totals["time_s"] = first.factorizations, first.time_s
+    last, rounds = first, 0
+    for _ in range(model.max_rounds):
+        r = map_rows(functools.partial(_residuals, poses, edges), len(edges))
+        costs = normalized_costs(r, edges.weight, kinds, model.min_class_edges)
+        new_weights = robust_weights(costs, kinds, model)
+        if float(np.max(np.abs(new_weights - weights))) <= model.weight_tol:
+            break
+        weights = new_weights
+        rounds += 1
+        poses, last = levenberg_marquardt(poses, free, edges.scaled(weights), plain)
+        for name in totals:
+            totals[name] += getattr(last, name)
+    report = replace(
+        last,
+        cost_before=first.cost_before,
+        stop_reason=last.stop_reason,
+        robust_rounds=rounds,
+        downweighted=int(np.sum(weights < 1.0)),
+        rejected=int(np.sum(weights < model.reject_weight)),
+        **totals,
+    )
+    return poses, report, weights
+
+
+def _residuals(world_T_nodes: np.ndarray, edges: factors.EdgeSet, rows: slice) -> np.ndarray:
+    return factors.residuals(world_T_nodes, edges.subset(rows))
