@@ -17,8 +17,9 @@ from dataclasses import replace
 import numpy as np
 
 from vista_edge.posegraph import factors
+from vista_edge.posegraph.factors import EdgeKind
 from vista_edge.posegraph.lm import LMParams, OptimizeReport, levenberg_marquardt
-from vista_edge.posegraph.outliers import normalized_costs, robust_weights
+from vista_edge.posegraph.outliers import normalized_costs, resolution_floor, robust_weights
 from vista_edge.posegraph.rows import map_rows
 
 
@@ -33,14 +34,22 @@ def reweighted_levenberg_marquardt(
     if first.num_free_nodes == 0 or len(edges) == 0:
         return poses, first, weights
     kinds = edges.kinds
+    scored = kinds != EdgeKind.TRUSTED
+    floor = resolution_floor(edges.measurement[scored], edges.weight[scored])
     totals = {"iterations": first.iterations, "rejected_steps": first.rejected_steps}
     totals["factorizations"], totals["time_s"] = first.factorizations, first.time_s
-    last, rounds = first, 0
+    last, rounds, threshold = first, 0, np.inf
     for _ in range(model.max_rounds):
         r = map_rows(functools.partial(_residuals, poses, edges), len(edges))
-        costs = normalized_costs(r, edges.weight, kinds, model.min_class_edges)
-        new_weights = robust_weights(costs, kinds, model)
-        if float(np.max(np.abs(new_weights - weights))) <= model.weight_tol:
+        costs = normalized_costs(r, edges.weight, kinds, model.min_class_edges, floor)
+        # graduated: the first threshold cuts only the passes within `anneal`x of the worst, then it
+        # falls by `anneal` per round down to τ² (a least-squares solution bent by a wrong pass
+        # shows large residuals on the right passes around it too; they must not be cut with it)
+        start = float(np.max(costs)) / model.anneal
+        threshold = max(model.threshold, min(threshold / model.anneal, start))
+        new_weights = robust_weights(costs, kinds, model, threshold)
+        settled = threshold <= model.threshold
+        if settled and float(np.max(np.abs(new_weights - weights))) <= model.weight_tol:
             break
         weights = new_weights
         rounds += 1

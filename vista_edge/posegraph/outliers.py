@@ -29,6 +29,9 @@ from vista_edge.posegraph.factors import EdgeKind
 #: Tangent blocks of the sim(3) residual (rho, phi, sigma) and the median of χ² with their sizes.
 BLOCKS = (slice(0, 3), slice(3, 6), slice(6, 7))
 CHI2_MEDIAN = np.array([2.365974, 2.365974, 0.454936])
+#: Finest residual spread believed (relative baseline, radian, log scale): far below any network's
+#: accuracy, far above float32 rounding.
+RESOLUTION = 1e-4
 
 
 @dataclass(frozen=True)
@@ -39,13 +42,16 @@ class OutlierModel:
     edge in a thousand is touched, and only mildly). `reject_weight`: a final weight below this
     counts the edge as rejected (its residual is > 10x the threshold's). `max_rounds`: reweighting
     rounds after the first plain solve. `weight_tol`: stop when no weight moved by more than this.
-    `min_weight`: floor, so a node held only by a rejected edge stays determined.
+    `min_weight`: floor, so a node held only by a rejected edge stays determined. `anneal`: the
+    first round's threshold is the worst normalised cost / `anneal`, and falls by `anneal` per
+    round to τ² (graduated, as GNC: a right pass bent by a wrong one is not cut with it).
     """
 
     quantile: float = 0.999
     reject_weight: float = 0.1
-    max_rounds: int = 4
+    max_rounds: int = 8
     weight_tol: float = 0.1
+    anneal: float = 16.0
     min_weight: float = 1e-4
     min_class_edges: int = 12
 
@@ -73,8 +79,21 @@ def block_scales(z: np.ndarray) -> np.ndarray:
     return np.maximum(scales, tiny)
 
 
-def normalized_costs(r: np.ndarray, weight: np.ndarray, kind: np.ndarray, min_class_edges: int) -> np.ndarray:
-    """s̃ (E,) = Σ_b ‖√w r‖²_b / σ_b² with the scale of each edge's class; 0 for trusted edges."""
+def resolution_floor(measurement: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """σ_b² floors (3,): `RESOLUTION` of the median baseline, of a radian and of the log scale, whitened.
+
+    Exact (synthetic) passes leave residuals of float32 rounding only; without a floor their
+    spread would make the rounding of one pass look like an outlier.
+    """
+    baseline = np.einsum("eij,eij->e", measurement[:, :3, 3:], measurement[:, :3, 3:])
+    rho = np.median(baseline * weight[:, 0]) if len(baseline) else 0.0
+    return RESOLUTION**2 * np.array([rho, np.median(weight[:, 3]), np.median(weight[:, 6])])
+
+
+def normalized_costs(
+    r: np.ndarray, weight: np.ndarray, kind: np.ndarray, min_class_edges: int, floor: np.ndarray | None = None
+) -> np.ndarray:
+    """s̃ (E,) = Σ_b ‖√w r‖²_b / σ_b² with the scale of each edge's class (σ_b² ≥ `floor`); 0 for trusted edges."""
     z = np.sqrt(weight) * r
     out = np.zeros(len(r))
     neighbours = kind == EdgeKind.NEIGHBOUR
@@ -82,6 +101,8 @@ def normalized_costs(r: np.ndarray, weight: np.ndarray, kind: np.ndarray, min_cl
     if not (neighbours.any() or loops.any()):
         return out
     base = block_scales(z[neighbours] if neighbours.sum() >= min_class_edges else z[neighbours | loops])
+    if floor is not None:
+        base = np.maximum(base, floor)
     for mask, own in ((neighbours, False), (loops, True)):
         if not mask.any():
             continue
@@ -91,9 +112,11 @@ def normalized_costs(r: np.ndarray, weight: np.ndarray, kind: np.ndarray, min_cl
     return out
 
 
-def robust_weights(costs: np.ndarray, kind: np.ndarray, model: OutlierModel) -> np.ndarray:
-    """ρ'(s̃) per edge: 1 up to τ², τ²/s̃ beyond (floored at `min_weight`); trusted edges 1."""
-    threshold = model.threshold
+def robust_weights(
+    costs: np.ndarray, kind: np.ndarray, model: OutlierModel, threshold: float | None = None
+) -> np.ndarray:
+    """ρ'(s̃) per edge: 1 up to τ² (or `threshold`), τ²/s̃ beyond (floored at `min_weight`); trusted edges 1."""
+    threshold = model.threshold if threshold is None else threshold
     weights = np.minimum(1.0, threshold / np.maximum(costs, threshold))
     weights = np.maximum(weights, model.min_weight)
     return np.where(kind == EdgeKind.TRUSTED, 1.0, weights)
