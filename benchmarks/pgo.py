@@ -5,8 +5,11 @@
     .venv/bin/python benchmarks/pgo.py --sizes 3000 --loops 35 --outliers 1 --gtsam-max 400
 
 Graph families (`make_family_graph`): 5 / 15 / 35 % of all passes being loop passes, 0 / 1 % of
-the loop passes confidently wrong. With outliers a third row runs vista-edge with a Cauchy kernel
-on the loop edges (`--kernel-k`): its cost column is still the plain Σ wᵀ r², ATE is the point.
+the loop passes confidently wrong. With outliers, robust rows follow: GTSAM and vista-edge with the
+same Cauchy kernel on every pass edge (`noiseModel.Robust` on each BetweenFactor of a pass, scale
+edges plain, `--kernel-k`), scored and compared with that robust cost (GTSAM's total error equals it:
+its Cauchy constant is √2·k), and vista-edge's default data-driven outlier weighting
+(`OutlierModel`), timed against GTSAM's Cauchy row and scored with the same robust cost.
 
 Solve time is the optimiser alone, the median of `--repeats` runs (graph construction in Python is
 shown apart, as build s); the load average of the shared machine is printed with the table.
@@ -29,8 +32,10 @@ import time
 
 import numpy as np
 
-#: vista-edge at its defaults (relative cost decrease 1e-5, GTSAM's default), and with a robust kernel.
-VISTA_RUNS = ("vista-edge", "vista-edge cauchy")
+#: vista-edge at its defaults (relative cost decrease 1e-5, GTSAM's default), with a fixed Cauchy kernel
+#: on every pass edge, and with the pipeline's data-driven outlier weighting.
+VISTA_RUNS = ("vista-edge", "vista-edge cauchy", "vista-edge robust")
+ROBUST_RUNS = ("gtsam cauchy", "vista-edge cauchy", "vista-edge robust")
 
 #: GTSAM runs above this many views are timed once (3000 views take about a minute).
 GTSAM_REPEAT_MAX_VIEWS = 1000
@@ -50,28 +55,36 @@ def _umeyama_ate(estimate: np.ndarray, truth: np.ndarray) -> float:
     return float(np.sqrt(((aligned - truth) ** 2).sum(1).mean()))
 
 
-def _our_cost(graph_arrays, poses: np.ndarray) -> float:
-    from vista_edge.posegraph import factors
+def _our_cost(graph_arrays, poses: np.ndarray, kernel_k: float | None = None) -> float:
+    """Σ wᵀr² — or, with `kernel_k`, the robust cost: Cauchy ρ(s) = k² log(1 + s/k²) on every pass edge."""
+    from vista_edge.posegraph import RobustKernel, factors
+    from vista_edge.posegraph.robust import kernel_mask
 
-    r = factors.residuals(poses, graph_arrays)
-    return float(factors.squared_norms(r, graph_arrays.weight).sum())
+    s = factors.squared_norms(factors.residuals(poses, graph_arrays), graph_arrays.weight)
+    if kernel_k is None:
+        return float(s.sum())
+    kernel = RobustKernel("cauchy", kernel_k, edges="pose")
+    return float(np.where(kernel_mask(kernel, graph_arrays), kernel.rho(s), s).sum())
 
 
-def _solve_vista(synthetic, kernel_k: float | None) -> tuple[np.ndarray, int, float, float, str]:
+def _solve_vista(synthetic, kernel_k: float | None, data_driven: bool) -> tuple[np.ndarray, int, float, float, str]:
     """(poses, iterations, build s, solve s, linear solver)."""
-    from vista_edge.posegraph import RobustKernel
+    from vista_edge.posegraph import OutlierModel, RobustKernel
 
     start = time.perf_counter()
     graph = synthetic.build()
     built = time.perf_counter()
-    robust = RobustKernel() if kernel_k is None else RobustKernel("cauchy", kernel_k)
-    report = graph.optimize(robust=robust)
+    if data_driven:
+        report = graph.optimize(outliers=OutlierModel())
+    else:
+        robust = RobustKernel() if kernel_k is None else RobustKernel("cauchy", kernel_k, edges="pose")
+        report = graph.optimize(robust=robust)
     solved = time.perf_counter()
     return graph.poses(), report.iterations, built - start, solved - built, report.linear_solver
 
 
-def _solve_gtsam(synthetic) -> tuple[np.ndarray, int, float, float]:
-    """(poses, iterations, build s, solve s)."""
+def _solve_gtsam(synthetic, kernel_k: float | None = None) -> tuple[np.ndarray, int, float, float]:
+    """(poses, iterations, build s, solve s); with `kernel_k` a Cauchy noiseModel.Robust on every pass edge."""
     import gtsam
 
     from vista_edge.geometry import sim3
@@ -98,10 +111,13 @@ def _solve_gtsam(synthetic) -> tuple[np.ndarray, int, float, float]:
     ):
         w = np.full(7, c) if kind != "scale" else np.r_[np.full(6, 2.0), c]
         sigmas = 1.0 / np.sqrt(2.0 * np.r_[w[3:6], w[0:3], w[6]])  # GTSAM tangent order (phi, rho, sigma)
+        noise = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
+        if kernel_k is not None and kind != "scale":
+            # ‖e‖² = 2s, so Cauchy(c = √2 k): (c²/2) log(1 + ‖e‖²/c²) = k² log(1 + s/k²), our ρ(s)
+            cauchy = gtsam.noiseModel.mEstimator.Cauchy.Create(np.sqrt(2) * kernel_k)
+            noise = gtsam.noiseModel.Robust.Create(cauchy, noise)
         # Between error Log(measured⁻¹ · N_a⁻¹ · N_b) equals ours with measured = E⁻¹.
-        graph.add(
-            gtsam.BetweenFactorSimilarity3(a, b, to_gtsam(sim3.inverse(T)), gtsam.noiseModel.Diagonal.Sigmas(sigmas))
-        )
+        graph.add(gtsam.BetweenFactorSimilarity3(a, b, to_gtsam(sim3.inverse(T)), noise))
     built = time.perf_counter()
     params = gtsam.LevenbergMarquardtParams()  # GTSAM defaults (relative/absolute error tol 1e-5)
     params.setMaxIterations(100)
@@ -128,10 +144,11 @@ def run_case(solver: str, family: tuple[int, float, float], seed: int, repeats: 
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     runs = []
     for _ in range(repeats):
-        if solver == "gtsam":
-            runs.append(_solve_gtsam(synthetic))
+        if solver.startswith("gtsam"):
+            runs.append(_solve_gtsam(synthetic, kernel_k if solver == "gtsam cauchy" else None))
         else:
-            runs.append(_solve_vista(synthetic, kernel_k if solver == "vista-edge cauchy" else None))
+            k = kernel_k if solver == "vista-edge cauchy" else None
+            runs.append(_solve_vista(synthetic, k, data_driven=solver == "vista-edge robust"))
         if len(runs) == 1:
             peak_mb = max(0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss_before) / 1024.0
     poses, iterations = runs[0][0], runs[0][1]
@@ -149,7 +166,7 @@ def run_case(solver: str, family: tuple[int, float, float], seed: int, repeats: 
         "build_s": build_s,
         "iterations": iterations,
         "cost_init": _our_cost(edges, synthetic.node_init),
-        "cost": _our_cost(edges, poses),
+        "cost": _our_cost(edges, poses, kernel_k if solver in ROBUST_RUNS else None),
         "ate_m": _umeyama_ate(poses[first, :3, 3], synthetic.view_gt[:, :3, 3]),
         "peak_mb": peak_mb,
     }
@@ -158,6 +175,17 @@ def run_case(solver: str, family: tuple[int, float, float], seed: int, repeats: 
 def _in_child(solver: str, family: tuple[int, float, float], seed: int, repeats: int, kernel_k: float) -> dict:
     with mp.get_context("spawn").Pool(1) as pool:
         return pool.apply(run_case, (solver, family, seed, repeats, kernel_k))
+
+
+def _print_row(row: dict, baseline: dict) -> None:
+    speedup = baseline["time_s"] / row["time_s"]
+    cost_ratio = row["cost"] / baseline["cost"]
+    print(
+        f"| {row['views']} | {row['family']} | {row['nodes']} | {row['edges']} | {row['solver']} "
+        f"| {row['linear']} | {row['time_s']:.3f} | {speedup:.1f}× | {row['iterations']} "
+        f"| {row['cost']:.7g} | {cost_ratio:.6f} | {row['ate_m']:.4f} | {row['peak_mb']:.0f} |",
+        flush=True,
+    )
 
 
 def main() -> None:
@@ -184,19 +212,17 @@ def main() -> None:
                 family = (num_views, loops / 100.0, outliers / 100.0)
                 solvers = VISTA_RUNS if outliers > 0 else VISTA_RUNS[:1]
                 rows = [_in_child(solver, family, args.seed, args.repeats, args.kernel_k) for solver in solvers]
+                baselines = {}
                 if num_views <= args.gtsam_max:
                     gtsam_repeats = args.repeats if num_views <= GTSAM_REPEAT_MAX_VIEWS else 1
-                    rows.insert(0, _in_child("gtsam", family, args.seed, gtsam_repeats, args.kernel_k))
-                baseline = rows[0]
-                for row in rows:
-                    speedup = baseline["time_s"] / row["time_s"]
-                    cost_ratio = row["cost"] / baseline["cost"]
-                    print(
-                        f"| {row['views']} | {row['family']} | {row['nodes']} | {row['edges']} | {row['solver']} "
-                        f"| {row['linear']} | {row['time_s']:.3f} | {speedup:.1f}× | {row['iterations']} "
-                        f"| {row['cost']:.7g} | {cost_ratio:.6f} | {row['ate_m']:.4f} | {row['peak_mb']:.0f} |",
-                        flush=True,
-                    )
+                    for solver in ("gtsam", "gtsam cauchy") if outliers > 0 else ("gtsam",):
+                        baselines[solver] = _in_child(solver, family, args.seed, gtsam_repeats, args.kernel_k)
+                # each row is timed and scored against GTSAM with the same cost (or the first vista row)
+                groups = [[baselines.get("gtsam"), rows[0]], [baselines.get("gtsam cauchy"), *rows[1:]]]
+                for group in groups:
+                    members = [row for row in group if row is not None]
+                    for row in members:
+                        _print_row(row, members[0])
     print(f"<!-- load average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())} -->")
 
 

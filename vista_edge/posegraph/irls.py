@@ -22,6 +22,9 @@ from vista_edge.posegraph.lm import LMParams, OptimizeReport, levenberg_marquard
 from vista_edge.posegraph.outliers import normalized_costs, resolution_floor, robust_weights
 from vista_edge.posegraph.rows import map_rows
 
+#: Solves at the final threshold τ² (the weights of its first solve, then re-estimated once).
+SETTLED_ROUNDS = 2
+
 
 def reweighted_levenberg_marquardt(
     world_T_nodes: np.ndarray, free: np.ndarray, edges: factors.EdgeSet, params: LMParams
@@ -38,7 +41,7 @@ def reweighted_levenberg_marquardt(
     floor = resolution_floor(edges.measurement[scored], edges.weight[scored])
     totals = {"iterations": first.iterations, "rejected_steps": first.rejected_steps}
     totals["factorizations"], totals["time_s"] = first.factorizations, first.time_s
-    last, rounds, threshold = first, 0, np.inf
+    last, rounds, threshold, solved_at_threshold = first, 0, np.inf, 0
     for _ in range(model.max_rounds):
         r = map_rows(functools.partial(_residuals, poses, edges), len(edges))
         costs = normalized_costs(r, edges.weight, kinds, model.min_class_edges, floor)
@@ -51,8 +54,13 @@ def reweighted_levenberg_marquardt(
         settled = threshold <= model.threshold
         if settled and float(np.max(np.abs(new_weights - weights))) <= model.weight_tol:
             break
+        if settled and solved_at_threshold >= SETTLED_ROUNDS:
+            break  # passes on the threshold's edge still trade weight: the map no longer moves for them
+        solved_at_threshold += int(settled)
         weights = new_weights
         rounds += 1
+        # every round is solved to tolerance: from a start that a wrong pass misplaced, a few
+        # iterations per round stop in the twisted minimum, where the right passes look wrong
         poses, last = levenberg_marquardt(poses, free, edges.scaled(weights), plain)
         for name in totals:
             totals[name] += getattr(last, name)

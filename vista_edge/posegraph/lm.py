@@ -31,7 +31,7 @@ from vista_edge.posegraph.normal_equations import (
     resolve_solver,
 )
 from vista_edge.posegraph.outliers import OutlierModel
-from vista_edge.posegraph.robust import RobustKernel
+from vista_edge.posegraph.robust import RobustKernel, kernel_mask
 from vista_edge.posegraph.rows import map_rows
 
 
@@ -118,7 +118,7 @@ class _Iterate:
         self.inverses = sim3.inverse(world_T_nodes)
         self.r = map_rows(lambda rows: factors.residuals(world_T_nodes, edges.subset(rows), self.inverses), len(edges))
         self.s = factors.edge_costs(self.r, edges)
-        self.cost = float(np.sum(np.where(edges.loop, kernel.rho(self.s), self.s)))
+        self.cost = float(np.sum(np.where(kernel_mask(kernel, edges), kernel.rho(self.s), self.s)))
 
 
 class _Linearization:
@@ -131,7 +131,7 @@ class _Linearization:
     def __init__(
         self, system: NormalEquations, at: _Iterate, edges: factors.EdgeSet, kernel: RobustKernel, with_blocks: bool
     ) -> None:
-        irls = np.where(edges.loop, kernel.weight(at.s), 1.0)
+        irls = np.where(kernel_mask(kernel, edges), kernel.weight(at.s), 1.0)
         self._system, self._r = system, at.r
         self._weight = irls[:, None] * edges.weight
         self._information = None if edges.information is None else irls[:, None, None] * edges.information

@@ -19,6 +19,7 @@ neighbours' (a loop is not more precise than a neighbour pass).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,9 +67,14 @@ class OutlierModel:
     @property
     def threshold(self) -> float:
         """τ², the χ²₇ `quantile`."""
-        from scipy.stats import chi2
+        return _chi2_quantile(self.quantile, 7)
 
-        return float(chi2.ppf(self.quantile, 7))
+
+@functools.cache
+def _chi2_quantile(quantile: float, dof: int) -> float:
+    from scipy.special import chdtri  # scipy.stats costs seconds to import; its special functions do not
+
+    return float(chdtri(dof, 1.0 - quantile))
 
 
 def block_scales(z: np.ndarray) -> np.ndarray:

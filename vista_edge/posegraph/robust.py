@@ -13,6 +13,7 @@ from enum import StrEnum
 import numpy as np
 
 from vista_edge.errors import ConfigError
+from vista_edge.posegraph.factors import EdgeKind, EdgeSet
 
 
 class KernelKind(StrEnum):
@@ -30,8 +31,13 @@ class RobustKernel:
 
     kind: KernelKind = KernelKind.NONE
     k: float = 1.0
+    # which edges it acts on: "loop" (loop-closure edges) or "pose" (every pose edge, neighbour and
+    # loop, as GTSAM's noiseModel.Robust on each BetweenFactor of a pass); never scale or odometry edges
+    edges: str = "loop"
 
     def __post_init__(self) -> None:
+        if self.edges not in ("loop", "pose"):
+            raise ConfigError(f"robust kernel edges={self.edges!r}: use 'loop' or 'pose'")
         try:
             object.__setattr__(self, "kind", KernelKind(self.kind))
         except ValueError:
@@ -58,3 +64,10 @@ class RobustKernel:
         if self.kind is KernelKind.CAUCHY:
             return 1.0 / (1.0 + s / k2)
         return np.ones_like(s)
+
+
+def kernel_mask(kernel: RobustKernel, edges: EdgeSet) -> np.ndarray:
+    """The edges a fixed kernel acts on: loop edges, or every pose edge (not trusted scale/odometry ones)."""
+    if kernel.edges == "loop":
+        return edges.loop
+    return edges.kinds != EdgeKind.TRUSTED
