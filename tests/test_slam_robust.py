@@ -120,3 +120,17 @@ def test_summary_json_carries_the_robust_counts() -> None:
     slam = _run(WrongPasses(COUNT, {(21, 19)}))
     summary = run_summary(slam, 1.0, False, False, None)
     assert summary["robust"]["inconsistent_neighbour_passes"] == 1 and summary["config"]["robust"] is True
+
+
+def test_odometry_enters_as_a_trusted_relative_edge_between_first_nodes() -> None:
+    slam = _run(WrongPasses(COUNT, set()))
+    graph = slam.graph
+    first = [graph.views[v].nodes[0] for v in (5, 4)]
+    truth = np.linalg.inv(graph.node_poses[first[1]]) @ graph.node_poses[first[0]]  # N_4⁻¹ N_5, current estimate
+    edge = graph.add_relative_edge(5, 4, truth, np.eye(6) * 50.0, scale_information=10.0)
+    assert edge is not None and graph.backend.edges().kind[edge] == 0  # EdgeKind.TRUSTED
+    before = graph.edge_count
+    slam.pgo.run(None)
+    assert graph.backend.outlier_weights()[edge] == 1.0 and graph.edge_count == before
+    no_backend = _run(WrongPasses(COUNT, set()), pgo=False)
+    assert no_backend.graph.add_relative_edge(5, 4, truth, np.eye(7)) is None

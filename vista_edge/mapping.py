@@ -221,6 +221,32 @@ class ViewGraph:
         self.edge_count += len(self._pending_edges)
         self._pending_edges.clear()
 
+    def add_relative_edge(
+        self,
+        view_a: int,
+        view_b: int,
+        b_T_a: np.ndarray,
+        information: np.ndarray,
+        scale_information: float | None = None,
+        *,
+        trusted: bool = True,
+    ) -> int | None:
+        """Odometry between two views' first nodes (`PoseGraph.add_relative_edge`); its backend edge id.
+
+        Satisfied when N_a = N_b · b_T_a for the first nodes N of the views: `b_T_a` is a 4x4
+        similarity whose translation is in view b's first-node units (its first pass's units; the
+        Sim(3) scale of b_T_a is the ratio of the two first nodes' units). Trusted (never
+        down-weighted) by default. None without a backend (`pgo: false`) or while a view has no node.
+        """
+        if self.backend is None or not (self.views[view_a].nodes and self.views[view_b].nodes):
+            return None
+        ids = self.backend_ids([self.views[view_a].nodes[0], self.views[view_b].nodes[0]])
+        if len(ids) < 2:
+            return None
+        edge = self.backend.add_relative_edge(ids[0], ids[1], b_T_a, information, scale_information, trusted=trusted)
+        self.edge_count += 1
+        return edge
+
     def implied_pose(self, i: int, j: int, pair: PairResult) -> tuple[np.ndarray, float]:
         """(world_T_cam Sim(3) of view i as pass (i, j) places it from view j's current pose, median depth).
 

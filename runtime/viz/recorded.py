@@ -111,4 +111,7 @@ class RecordedViz:
         timings = {stage: 1e3 * (seconds - before.get(stage, 0.0)) for stage, seconds in stats.stage_seconds.items()}
         self._stage_seconds = dict(stats.stage_seconds)
         state = {"keyframes": stats.keyframes, "loops_accepted": stats.loops_accepted, "pgo_runs": stats.pgo_runs}
+        robust = slam.robust_summary()  # wrong passes left out by the checks, down-weighted by the PGO
+        state["passes_left_out"] = robust["inconsistent_neighbour_passes"] + robust["inconsistent_loops"]
+        state["pgo_rejected_passes"] = robust["pgo_rejected_passes"]
         return {"timings_ms": timings, "state": state}
