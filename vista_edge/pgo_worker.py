@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 from vista_edge.mapping import ViewGraph
 
 if TYPE_CHECKING:  # the backend is imported only when a graph is optimised
-    from vista_edge.posegraph import OptimizeReport, OutlierModel
+    from vista_edge.posegraph import OutlierModel
 
 
 class PgoScheduler:
@@ -25,7 +25,6 @@ class PgoScheduler:
     def __init__(self, graph: ViewGraph, *, background: bool = False, outliers: OutlierModel | None = None) -> None:
         self.graph = graph
         self.outliers = outliers  # None: plain least squares (the official cost)
-        self.last_report: OptimizeReport | None = None
         self.runs = 0
         self.last_seconds = 0.0
         self.edges_at_last_full_run = 0
@@ -61,7 +60,7 @@ class PgoScheduler:
         self._loops_submitted, self._full_submitted, self._edges_submitted = loops, free_nodes is None, edges
         if self._async is None:
             robust = {} if self.outliers is None else {"outliers": self.outliers}
-            self.last_report = backend.optimize(free=free, **robust)
+            backend.optimize(free=free, **robust)
             self.graph.pull_poses()
             self._finished(self._started)
         return True
@@ -75,21 +74,15 @@ class PgoScheduler:
 
     def merge_finished(self) -> bool:
         """Fold in a finished background run; True when poses changed."""
-        if self._async is None:
+        if self._async is None or self._async.poll() is None:
             return False
-        report = self._async.poll()
-        if report is None:
-            return False
-        self.last_report = report
         self.graph.pull_poses()
         self._finished(self._started)
         return True
 
     def wait(self) -> None:
         """Block until a background run has finished and merged."""
-        report = None if self._async is None else self._async.wait()
-        if report is not None:
-            self.last_report = report
+        if self._async is not None and self._async.wait() is not None:
             self.graph.pull_poses()
             self._finished(self._started)
 

@@ -2,11 +2,13 @@
 
 Round 0 is the plain weighted least-squares optimum (what `robust: off` gives). Its residuals give
 each neighbour and loop pass a weight (`outliers.robust_weights`: a scale estimated from the data,
-a χ² threshold); LM re-solves with the passes' weights scaled, warm-started, and the weights are
-re-estimated at the new optimum, until none moves by more than `weight_tol`. On a clean graph no
-pass exceeds the threshold and the first reweighting changes nothing: the result is the plain
-optimum and costs one residual evaluation more. Each LM run is monotone on its own cost; the
-weights are those of an M-estimator with the flat-core Cauchy cost of `outliers`.
+a threshold); LM re-solves with the passes' weights scaled, warm-started, and the weights are
+re-estimated at the new optimum. The threshold is graduated (as GNC): it starts at the worst pass's
+cost / `anneal` and falls by `anneal` per round to the χ² τ²; there, it stops once no weight moves
+by more than `weight_tol`, or after `SETTLED_ROUNDS` solves. On a clean graph no pass exceeds τ²
+and the first reweighting changes nothing: the result is the plain optimum, for one residual
+evaluation more. Each LM run is monotone on its own cost; the weights are those of an M-estimator
+with the flat-core Cauchy cost of `outliers`.
 """
 
 from __future__ import annotations
@@ -67,7 +69,6 @@ def reweighted_levenberg_marquardt(
     report = replace(
         last,
         cost_before=first.cost_before,
-        stop_reason=last.stop_reason,
         robust_rounds=rounds,
         downweighted=int(np.sum(weights < 1.0)),
         rejected=int(np.sum(weights < model.reject_weight)),
