@@ -51,6 +51,7 @@ log = logging.getLogger("vista_edge.slam")
 BOOTSTRAP_S = 0.5  # live: a still camera gets its second keyframe (and so its first pointmap) after this
 ACTIVE_VIEWS = 60  # keyframes kept in RAM with a spill: the deferred work, the PGO window and the tracker's
 LOOP_CONFIRM_VIEWS = 10  # robust: a loop waits this many keyframes for a consistent loop to confirm it
+LIVE_OUTLIER_ROUNDS = 3  # robust, live: reweighting rounds per (windowed, background) PGO
 
 
 @dataclass(frozen=True)
@@ -228,7 +229,9 @@ class Slam:
             return None
         from vista_edge.posegraph import OutlierModel
 
-        return OutlierModel()
+        # live: windowed runs come every few keyframes on the robot's cores and each re-weighs
+        # its window anyway, so fewer rounds per run
+        return OutlierModel(max_rounds=LIVE_OUTLIER_ROUNDS) if self.live else OutlierModel()
 
     def _make_loop_gate(self) -> object | None:
         if not self.config.robust:
