@@ -40,6 +40,8 @@ def reweighted_levenberg_marquardt(
         return poses, first, weights
     kinds = edges.kinds
     scored = kinds != EdgeKind.TRUSTED
+    if not scored.any():  # only trusted edges: nothing to weigh
+        return poses, first, weights
     floor = resolution_floor(edges.measurement[scored], edges.weight[scored])
     totals = {"iterations": first.iterations, "rejected_steps": first.rejected_steps}
     totals["factorizations"], totals["time_s"] = first.factorizations, first.time_s
