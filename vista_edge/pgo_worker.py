@@ -9,17 +9,22 @@ and the loop edges it covered are reported (`loops_merged`), only when its resul
 
 from __future__ import annotations
 
+import dataclasses
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from vista_edge.mapping import ViewGraph
+
+if TYPE_CHECKING:  # the backend is imported only when a graph is optimised
+    from vista_edge.posegraph import OutlierModel
 
 
 class PgoScheduler:
     """Runs the backend's optimisation for a `ViewGraph`; tracks run count and duration."""
 
-    def __init__(self, graph: ViewGraph, *, background: bool = False) -> None:
+    def __init__(self, graph: ViewGraph, *, background: bool = False, outliers: OutlierModel | None = None) -> None:
         self.graph = graph
+        self.outliers = outliers  # None: plain least squares (the official cost)
         self.runs = 0
         self.last_seconds = 0.0
         self.edges_at_last_full_run = 0
@@ -30,9 +35,9 @@ class PgoScheduler:
         self._full_submitted = False
         self._edges_submitted = 0
         if background and graph.backend is not None:
-            from vista_edge.posegraph import AsyncOptimizer
+            from vista_edge.posegraph import AsyncOptimizer, LMParams
 
-            self._async = AsyncOptimizer(graph.backend)
+            self._async = AsyncOptimizer(graph.backend, dataclasses.replace(LMParams.realtime(), outliers=outliers))
 
     @property
     def busy(self) -> bool:
@@ -54,7 +59,8 @@ class PgoScheduler:
         self._started = time.perf_counter()
         self._loops_submitted, self._full_submitted, self._edges_submitted = loops, free_nodes is None, edges
         if self._async is None:
-            backend.optimize(free=free)
+            robust = {} if self.outliers is None else {"outliers": self.outliers}
+            backend.optimize(free=free, **robust)
             self.graph.pull_poses()
             self._finished(self._started)
         return True
