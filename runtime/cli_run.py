@@ -1,7 +1,9 @@
 """`vista-edge --tum DIR -o out/`: the main run command on recorded input (live options dispatch to runtime.live).
 
-Parsing imports nothing heavy. `main` checks the output folder first (recorded and live runs:
-not writable, a file, too little space or an earlier run fail before any frame is read);
+Parsing imports nothing heavy. `main` checks the arguments first (the config, providers, the
+cheap input checks: no input, a recording that does not exist, bad live options), then the
+output folder (recorded and live runs: not writable, a file, too little space or an earlier run
+fail before any frame is read; without `-o`, a fresh `out/run`, `out/run2`, …: `runtime.output_choice`);
 `run(args)` opens the input (a typo fails before the model loads), then the frontend, runs
 the pipeline with a progress line and writes the output folder. A stop signal (SIGINT, SIGTERM,
 SIGHUP) at any phase ends the frames; the final PGO runs and everything computed is written.
@@ -18,18 +20,11 @@ from collections.abc import Sequence
 from typing import Any
 
 from runtime.builds import check_single_build
-from runtime.inputs import choose_providers, open_frontend, open_source, provider_choice
+from runtime.inputs import check_inputs, choose_providers, open_frontend, open_source, provider_choice
 from runtime.live.options import add_live_arguments, wants_live
 from runtime.ros_options import add_ros_arguments, check_ros_options
-from runtime.run_config import (
-    DEFAULT_OUTPUT,
-    ParserDefault,
-    config_origin,
-    config_yaml,
-    refused_keys,
-    resolve_output,
-    run_config,
-)
+from runtime.output_choice import choose_output, claim_default, release_default
+from runtime.run_config import config_origin, config_yaml, named_vocabulary_warning, refused_keys, run_config
 from runtime.run_summary import run_summary
 from runtime.viz.options import add_viz_argument, remove_earlier_recording, viz_options
 from vista_edge.errors import InputError, OutputError
@@ -59,8 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
         "-o",
         "--output",
         metavar="DIR",
-        default=ParserDefault(DEFAULT_OUTPUT),
-        help="output folder (default: the config's output_dir, else out)",
+        default=None,
+        help="output folder (default: the config's output_dir, else a new one: out/run, out/run2, …)",
     )
     parser.add_argument("--overwrite", action="store_true", help="replace an earlier run in the output folder")
     parser.add_argument(
@@ -129,11 +124,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         start_log_file(args.log_file, list(sys.argv[1:] if argv is None else argv))
     configure_logging(args.verbose, args.quiet)
     config = run_config(args)  # a bad config is one line before anything starts
-    args.output = resolve_output(args, config)
+    output = choose_output(args, config)
     for line in refused_keys(config):
         print(line, file=sys.stderr)
     if args.print_config:
-        sys.stdout.write(config_yaml(config, args.output, config_origin(args)))
+        sys.stdout.write(config_yaml(config, output.path, config_origin(args)))
         return 0
     check_single_build()  # two onnxruntime builds in one environment: one line, before anything starts
     choose_providers(provider_choice(args))  # a typo fails before anything opens; live jobs carry it
@@ -141,10 +136,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         from runtime.triton.address import parse_address
 
         parse_address(args.frontend)  # a bad address is one line before anything opens
-    viz = viz_options(args, config)  # a bad --viz or rerun_* key: one line before anything opens
+    check_inputs(args)  # no input, a missing recording, a bad --gps-origin: before the output folder
+    vocabulary = named_vocabulary_warning(args, config)
+    if vocabulary is not None:
+        log.warning(vocabulary)
+    args.output = output.path
+    viz_options(args, config)  # a bad --viz or rerun_* key: one line before anything is created
     check_ros_options(args)
-    announce(PROGRAM, "start")
-    claim = prepare_output_folder(args.output, overwrite=args.overwrite)  # held (locked) to the end of the run
+    output = claim_default(output)  # the default folder is made now: never one an earlier or a parallel run took
+    args.output = output.path
+    try:
+        viz = viz_options(args, config)  # again: a rerun_save recording lies in the folder claimed
+        announce(PROGRAM, "start")
+        claim = prepare_output_folder(output.path, overwrite=args.overwrite, label=output.label)  # held (locked)
+    except BaseException:
+        release_default(output)
+        raise
     try:
         remove_earlier_recording(viz, args.overwrite)
         if args.ros2_bag:
@@ -161,6 +168,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return run(args, viewer)
     finally:
         claim.release()
+        release_default(output)  # a default folder the run made and never wrote to is not left behind
 
 
 def run(args: argparse.Namespace, viz: Any = None) -> int:

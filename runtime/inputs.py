@@ -17,6 +17,41 @@ PROGRAM = "vista-edge"
 DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "models" / "tiny"
 
 
+NO_INPUT = (
+    "no input given: use --images GLOB, --video FILE, --tum DIR, --euroc DIR or --rosbag PATH (or a camera option)"
+)
+
+
+def check_inputs(args: argparse.Namespace) -> None:
+    """The cheap checks of the input arguments, before the output folder is checked or anything opens.
+
+    No input, a recording path that does not exist and bad live options (a `--gps-origin` off the
+    globe, a bad `--camera-mount`) are one line each, so a typo is reported as what it is. Nothing is
+    opened or decoded here: the source itself is still opened only once the output folder is known good.
+    """
+    from runtime.live.frames import parse_mounting
+    from runtime.live.options import live_options, wants_live
+    from runtime.sources import recorded
+
+    if wants_live(args):
+        options = live_options(args)
+        parse_mounting(options.mount, options.lever_arm)
+    if args.images:
+        recorded.image_paths(args.images)
+    elif args.video:
+        recorded.video_path(args.video)
+    elif args.tum:
+        recorded.tum_listing(args.tum)
+    elif args.euroc:
+        recorded.euroc_listing(args.euroc)
+    elif getattr(args, "rosbag", None):
+        from runtime.sources.rosbag import bag_path
+
+        bag_path(args.rosbag)
+    elif not wants_live(args):
+        raise InputError(NO_INPUT)
+
+
 def open_source(args: argparse.Namespace) -> Any:
     """The recorded FrameSource the arguments name."""
     from runtime.sources import recorded
@@ -33,9 +68,7 @@ def open_source(args: argparse.Namespace) -> Any:
         from runtime.sources.rosbag import open_rosbag
 
         return open_rosbag(args.rosbag, args.image_topic, args.groundtruth_topic)
-    raise InputError(
-        "no input given: use --images GLOB, --video FILE, --tum DIR, --euroc DIR or --rosbag PATH (or a camera option)"
-    )
+    raise InputError(NO_INPUT)
 
 
 def provider_choice(args: argparse.Namespace) -> Any:

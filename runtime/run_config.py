@@ -3,24 +3,19 @@
 Recorded runs start from the named preset or YAML (`default` when none); live runs from the
 `live` preset with a YAML on top (`runtime.live.pipeline.live_config`). Of the official keys that
 configure the desktop run, `output_dir` is honoured (the output folder when `-o` is not given;
-`-o` wins, and says so when they differ); `device`, `STA_pretrain_path` and `random_seed` cannot
-mean anything here, so each one given is refused in one line naming what to use instead.
+`-o` wins, and says so when they differ: `runtime.output_choice`); `device`, `STA_pretrain_path`
+and `random_seed` cannot mean anything here, so each one given is refused in one line naming
+what to use instead.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import sys
+from pathlib import Path
 from typing import Any
 
 PROGRAM = "vista-edge"
-DEFAULT_OUTPUT = "out"
-
-
-class ParserDefault(str):
-    """The `-o` default, marked so that an explicit `-o out` can be told from no `-o`."""
-
 
 REFUSED = {
     "device": "choose the execution providers with --providers (default: tensorrt,cuda,cpu, whichever this "
@@ -41,16 +36,22 @@ def run_config(args: argparse.Namespace) -> Any:
     return config.replace(verbose=True) if args.verbose else config
 
 
-def resolve_output(args: argparse.Namespace, config: Any) -> str:
-    """`-o` if given, else the config's `output_dir`, else `out`; one line when `-o` overrides the config."""
-    given = not isinstance(args.output, ParserDefault)
-    if config.output_dir is None:
-        return str(args.output)
-    if not given:
-        return config.output_dir
-    if str(args.output) != config.output_dir:
-        print(f"{PROGRAM}: -o {args.output} wins over the config's output_dir {config.output_dir}", file=sys.stderr)
-    return str(args.output)
+def named_vocabulary_warning(args: argparse.Namespace, config: Any) -> str | None:
+    """The fallback warning when the user's YAML itself names the official vocabulary and it is missing.
+
+    Every preset names `pretrains/ORBvoc.txt`, as the official configs do; a fresh clone has no such
+    file, so a preset's (or the built-in default's) vocabulary falls back to token retrieval quietly,
+    and summary.json records it. A path the user wrote down is worth the one line.
+    """
+    from vista_edge.config import PRESETS, parse_yaml, read_utf8
+    from vista_edge.loops.selection import fallback_warning, official_vocabulary_missing
+
+    if args.config is None or args.config in PRESETS or not config.loop_closure:
+        return None
+    named = parse_yaml(read_utf8(Path(args.config)), args.config).get("vocab_path")
+    if named is None or named != config.vocab_path or not official_vocabulary_missing(named):
+        return None
+    return fallback_warning(named)
 
 
 def refused_keys(config: Any) -> list[str]:

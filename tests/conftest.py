@@ -33,6 +33,15 @@ def shared_dir() -> Path:
     return SHARED
 
 
+@pytest.fixture(autouse=True)
+def own_working_directory(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """Every test starts in a fresh empty folder: a run without `-o` writes its default `out/run` there, and
+    the relative `pretrains/ORBvoc.txt` of the presets is never a file a user's earlier runs left in the clone."""
+    folder = tmp_path_factory.mktemp("cwd")
+    monkeypatch.chdir(folder)
+    return folder
+
+
 def write_short_tum(folder: Path, frames: int) -> Path:
     """The first `frames` frames of the bundled sample, as a TUM folder at `folder`."""
     (folder / "rgb").mkdir()

@@ -39,7 +39,7 @@ def print_config(argv: list[str], capsys) -> tuple[dict, str]:
 @pytest.mark.parametrize("preset", ["default", "7scenes", "tumrgbd", "live"])
 def test_print_config_dumps_the_preset_with_official_keys(preset: str, capsys) -> None:
     dumped, err = print_config(["--config", preset], capsys)
-    assert dumped == {**vars(load_config(preset)), "output_dir": "out"}
+    assert dumped == {**vars(load_config(preset)), "output_dir": "out/run"}  # the folder this run would take
     assert dumped["vocab_path"] == "pretrains/ORBvoc.txt" and err == ""
 
 
@@ -58,7 +58,7 @@ def test_printed_config_loads_back_to_the_same_config(tmp_path: Path, capsys) ->
     assert text.startswith("# vista-edge effective config (preset tumrgbd)")
     saved = tmp_path / "saved.yaml"
     saved.write_text(text)
-    assert load_config(saved) == load_config("tumrgbd", {"verbose": True, "output_dir": "out"})
+    assert load_config(saved) == load_config("tumrgbd", {"verbose": True, "output_dir": "out/run"})
 
 
 def test_a_bad_config_is_one_line_before_anything_starts(tmp_path: Path, capsys) -> None:
@@ -101,22 +101,29 @@ def test_o_wins_over_output_dir_and_says_so(tmp_path: Path, capsys) -> None:
     assert same["output_dir"] == "from_config" and err == ""
 
 
-def test_missing_official_vocabulary_falls_back_to_tokens_with_one_warning(
-    short_tum: Path, tmp_path: Path, monkeypatch, caplog
-) -> None:
-    monkeypatch.chdir(tmp_path)  # no pretrains/ORBvoc.txt here
+def test_a_presets_missing_vocabulary_falls_back_to_tokens_quietly(short_tum: Path, tmp_path: Path, caplog, capsys):
+    # the working folder is a fresh one (conftest): no pretrains/ORBvoc.txt here, as on a fresh clone
     assert main(["--tum", str(short_tum), "-o", "run", "--config", "tumrgbd", "-q"]) == 0
+    assert "vocab_path" not in caplog.text and "ORBvoc" not in capsys.readouterr().err
+    record = json.loads(Path("run/summary.json").read_text())["loop_retrieval"]
+    assert record["retrieval"] == "tokens" and record["vocab_path"] == "pretrains/ORBvoc.txt"
+    assert record["fallback"] == f"{Path.cwd() / 'pretrains' / 'ORBvoc.txt'} not found"
+
+
+def test_the_official_vocabulary_named_in_your_yaml_warns_once_when_missing(short_tum: Path, tmp_path: Path, caplog):
+    config = tmp_path / "run.yaml"
+    config.write_text("keyframe_detection: stride\nstride: 3\nvocab_path: pretrains/ORBvoc.txt\n")
+    assert main(["--tum", str(short_tum), "-o", "run", "--config", str(config), "-q"]) == 0
     warnings = [record.getMessage() for record in caplog.records if "vocab_path" in record.getMessage()]
     assert len(warnings) == 1
     assert "pretrains/ORBvoc.txt" in warnings[0] and "official ViSTA-SLAM repository" in warnings[0]
     assert "vista-edge vocab build" in warnings[0]
-    record = json.loads((tmp_path / "run" / "summary.json").read_text())["loop_retrieval"]
-    assert record["retrieval"] == "tokens" and record["vocab_path"] == "pretrains/ORBvoc.txt"
-    assert record["fallback"] == f"{tmp_path / 'pretrains' / 'ORBvoc.txt'} not found"
+    record = json.loads(Path("run/summary.json").read_text())["loop_retrieval"]
+    assert record["retrieval"] == "tokens" and record["fallback"].endswith("not found")
 
 
 def test_the_official_vocabulary_is_used_when_it_is_there(short_tum: Path, tmp_path: Path, monkeypatch, caplog) -> None:
-    monkeypatch.chdir(tmp_path)
+    monkeypatch.chdir(tmp_path)  # beside the vocabulary written below
     rng = np.random.default_rng(0)
     vocabulary = train_vocabulary(
         [rng.integers(0, 256, (300, 32), dtype=np.uint8) for _ in range(4)], branching=4, depth=2
@@ -150,8 +157,7 @@ def test_live_summary_records_the_retrieval(short_tum: Path, tmp_path: Path) -> 
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, env=env, timeout=180, check=False)
     assert result.returncode == 0, result.stderr
-    warnings = [line for line in result.stderr.splitlines() if "vocab_path" in line]
-    assert len(warnings) == 1 and warnings[0].startswith("vista-edge: warning: vocab_path pretrains/ORBvoc.txt")
+    assert "vocab_path" not in result.stderr  # the live preset's vocabulary is missing: quietly tokens
     live = json.loads((tmp_path / "run" / "live_summary.json").read_text())["loop_retrieval"]
     assert live["retrieval"] == "tokens" and live["fallback"].endswith("not found")
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["loop_retrieval"] == live

@@ -73,7 +73,7 @@ def test_a_live_run_logs_the_keyframe_process_too(short_tum: Path, tmp_path: Pat
     )
     assert run.returncode == 0, run.stderr
     lines = logged(log)
-    assert any(line.startswith("vista-edge: warning: vocab_path") for line in lines)  # from the keyframe process
+    assert any("tiny random model" in line for line in lines)  # the keyframe process loads the model
     assert any("frames tracked" in line for line in lines) and any("capture-to-send latency" in line for line in lines)
 
 

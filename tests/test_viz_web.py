@@ -15,14 +15,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPO, write_short_tum
+from conftest import write_short_tum
 from PIL import Image
 
 from runtime.viz.scene import quality_rgb
 
 pytestmark = pytest.mark.slow
-sync_api = pytest.importorskip("playwright.sync_api")
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+INSTALL = (
+    "install Debian's chromium to run it: sudo apt-get install -y chromium (the README's test command does as root)"
+)
 WEBGL_IN_SOFTWARE = ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox"]
 
 
@@ -61,13 +63,24 @@ def camera_pixels(png: Path) -> int:
     return int(np.count_nonzero(np.abs(viewport(png) - colour).max(axis=2) < 40))
 
 
-@pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed (apt-get install -y chromium)")
+def require_chromium() -> str:
+    """Chromium's path; without it the test is skipped with the install line, but in CI (VISTA_EDGE_CI) it fails."""
+    if CHROMIUM is not None:
+        return CHROMIUM
+    if os.environ.get("VISTA_EDGE_CI"):
+        pytest.fail(f"chromium is missing in CI (VISTA_EDGE_CI is set): {INSTALL}")
+    pytest.skip(f"chromium is not installed: {INSTALL}")
+
+
 def test_web_viewer_shows_the_map_in_headless_chromium(tmp_path: Path) -> None:
+    chromium = require_chromium()
+    from playwright import sync_api  # a dev dependency
+
     tum = write_short_tum(tmp_path, 24)
     web_port, grpc_port = free_tcp_ports(2)
     command = [sys.executable, "-m", "runtime.cli", "--tum", str(tum), "-o", str(tmp_path / "out"), "-q"]
     command += ["--config", "tumrgbd", "--viz", f"web:{web_port}:{grpc_port}"]
-    process = subprocess.Popen(command, cwd=REPO, stderr=subprocess.PIPE, text=True, env=os.environ)
+    process = subprocess.Popen(command, cwd=tmp_path, stderr=subprocess.PIPE, text=True, env=os.environ)
     seen: list[str] = []
     try:
         address = wait_for_line(process, r"viz: open (http://\S+) in a browser", 120, seen).group(1)
@@ -77,7 +90,7 @@ def test_web_viewer_shows_the_map_in_headless_chromium(tmp_path: Path) -> None:
         local = re.sub(r"//[^:/]+:", "//127.0.0.1:", address)  # the browser runs on this machine
         shot = tmp_path / "viewer.png"
         with sync_api.sync_playwright() as playwright:
-            browser = playwright.chromium.launch(executable_path=CHROMIUM, args=WEBGL_IN_SOFTWARE)
+            browser = playwright.chromium.launch(executable_path=chromium, args=WEBGL_IN_SOFTWARE)
             page = browser.new_page(viewport={"width": 1280, "height": 800})
             page.goto(local)
             page.wait_for_selector("canvas", timeout=60_000)

@@ -119,19 +119,24 @@ class ClaimedFolder:
 
 
 def prepare_output_folder(
-    folder: str | Path, *, overwrite: bool, min_free_bytes: int = MIN_FREE_BYTES
+    folder: str | Path, *, overwrite: bool, min_free_bytes: int = MIN_FREE_BYTES, label: str | None = None
 ) -> ClaimedFolder:
     """Check and claim `folder` for a run, or raise a one-line `OutputError` (see the module docstring).
 
     Call it before the input is opened. The folder is created (empty) if missing, and removed
     again by `release` if nothing was written to it; what was there of an earlier run is
-    removed only with `overwrite`.
+    removed only with `overwrite`. Errors start with `label` (default `-o FOLDER`).
     """
-    return claim_output_folder(folder, overwrite=overwrite, min_free_bytes=min_free_bytes, kind="run")
+    return claim_output_folder(folder, overwrite=overwrite, min_free_bytes=min_free_bytes, kind="run", label=label)
 
 
 def claim_output_folder(
-    folder: str | Path, *, overwrite: bool, min_free_bytes: int = MIN_FREE_BYTES, kind: str = "run"
+    folder: str | Path,
+    *,
+    overwrite: bool,
+    min_free_bytes: int = MIN_FREE_BYTES,
+    kind: str = "run",
+    label: str | None = None,
 ) -> ClaimedFolder:
     """Resolve, lock and probe `folder`; clear an earlier run's files (`kind` "run") with `overwrite`.
 
@@ -139,20 +144,21 @@ def claim_output_folder(
     files only once the new one is complete).
     """
     given = Path(folder)
+    label = label or f"-o {given}"  # how errors name the folder: as the user chose it
     target = Path(os.path.realpath(given))
     if target.exists() and not target.is_dir():
-        raise OutputError(f"-o {given} is a file, not a folder: give a folder path")
+        raise OutputError(f"{label} is a file, not a folder: give a folder path")
     existing = nearest_existing(target)
     if not existing.is_dir():
-        raise OutputError(f"-o {given}: {existing} is a file, not a folder: give a folder path")
-    created = not target.exists() and _create(given, target, existing)
-    lock = _lock(given, target)
+        raise OutputError(f"{label}: {existing} is a file, not a folder: give a folder path")
+    created = not target.exists() and _create(label, target, existing)
+    lock = _lock(label, target)
     try:
         remove_stale_staging(target)
         if kind == "run":
-            _clear_earlier_run(given, target, overwrite)
-        _probe(given, target)
-        _require_free_space(given, target, min_free_bytes)
+            _clear_earlier_run(label, given, target, overwrite)
+        _probe(label, target)
+        _require_free_space(label, target, min_free_bytes)
     except BaseException:
         ClaimedFolder(target, lock, created).release()
         raise
@@ -167,7 +173,7 @@ def nearest_existing(path: Path) -> Path:
     return path
 
 
-def _create(given: Path, target: Path, existing: Path) -> bool:
+def _create(label: str, target: Path, existing: Path) -> bool:
     """Make the missing folder; False when another run made it just now (then the lock decides)."""
     try:
         target.mkdir(parents=True)
@@ -175,39 +181,39 @@ def _create(given: Path, target: Path, existing: Path) -> bool:
         return False
     except OSError as err:
         raise OutputError(
-            f"-o {given}: cannot write in {existing} ({describe_os_error(err)}): {os_error_fix(err, existing)}"
+            f"{label}: cannot write in {existing} ({describe_os_error(err)}): {os_error_fix(err, existing)}"
         ) from None
     return True
 
 
-def _lock(given: Path, target: Path) -> FolderLock:
+def _lock(label: str, target: Path) -> FolderLock:
     """The folder's lock, or the one-line refusal naming the run that holds it."""
     try:
         lock = FolderLock.take(target)
     except OSError as err:
-        raise OutputError(f"-o {given}: cannot open {target} ({describe_os_error(err)}): choose another -o") from None
+        raise OutputError(f"{label}: cannot open {target} ({describe_os_error(err)}): choose another -o") from None
     if lock is None:
         pid = holder_pid(target)
         who = f"another run (pid {pid})" if pid else "another run"
         raise OutputError(
-            f"-o {given}: {who} is writing there now: wait for it to end or choose another -o (nothing was touched)"
+            f"{label}: {who} is writing there now: wait for it to end or choose another -o (nothing was touched)"
         )
     return lock
 
 
-def _clear_earlier_run(given: Path, target: Path, overwrite: bool) -> None:
+def _clear_earlier_run(label: str, given: Path, target: Path, overwrite: bool) -> None:
     entries = sorted(entry.name for entry in target.iterdir() if entry.name not in FILE_SYSTEM_ENTRIES)
     ours = [name for name in entries if is_run_file(name) and not (target / name).is_dir()]
     foreign = [name for name in entries if name not in ours and not name.startswith(STAGING_MARK)]
     if not overwrite and ours:
         shown = ", ".join(ours[:3]) + (", …" if len(ours) > 3 else "")
         raise OutputError(
-            f"-o {given} holds an earlier run ({shown}): pass --overwrite to replace it, or choose a new folder"
+            f"{label} holds an earlier run ({shown}): pass --overwrite to replace it, or choose a new folder"
         )
     if not overwrite and foreign:
         shown = ", ".join(foreign[:3]) + (", …" if len(foreign) > 3 else "")
         raise OutputError(
-            f"-o {given} holds files that are not a vista-edge run ({shown}): choose a new or empty folder, "
+            f"{label} holds files that are not a vista-edge run ({shown}): choose a new or empty folder, "
             "or pass --overwrite to write the run beside them (they are kept)"
         )
     if ours:
@@ -221,7 +227,7 @@ def is_run_file(name: str) -> bool:
     return name in RUN_FILES or name in LIVE_FILES
 
 
-def _probe(given: Path, target: Path) -> None:
+def _probe(label: str, target: Path) -> None:
     """Make a staging folder where the run's will go and write a byte in it: an unwritable, read-only,
     full or size-limited file system fails here, not after the flight. `os.access` is no answer
     for root, who may write anywhere but on a read-only mount."""
@@ -229,7 +235,7 @@ def _probe(given: Path, target: Path) -> None:
         staging, lock = new_staging(target, "probe-")
     except OSError as err:
         raise OutputError(
-            f"-o {given}: cannot write in {target} ({describe_os_error(err)}): {os_error_fix(err, target)}"
+            f"{label}: cannot write in {target} ({describe_os_error(err)}): {os_error_fix(err, target)}"
         ) from None
     try:
         with open(staging / "probe", "wb") as handle:
@@ -238,18 +244,18 @@ def _probe(given: Path, target: Path) -> None:
             os.fsync(handle.fileno())
     except OSError as err:
         raise OutputError(
-            f"-o {given}: cannot write in {target} ({describe_os_error(err)}): {os_error_fix(err, target)}"
+            f"{label}: cannot write in {target} ({describe_os_error(err)}): {os_error_fix(err, target)}"
         ) from None
     finally:
         shutil.rmtree(staging, ignore_errors=True)
         lock.release()
 
 
-def _require_free_space(given: Path, where: Path, min_free_bytes: int) -> None:
+def _require_free_space(label: str, where: Path, min_free_bytes: int) -> None:
     free = shutil.disk_usage(where).free
     if free < min_free_bytes:
         raise OutputError(
-            f"-o {given}: only {free / 2**20:.1f} MiB free there, a run needs at least "
+            f"{label}: only {free / 2**20:.1f} MiB free there, a run needs at least "
             f"{min_free_bytes / 2**20:.1f} MiB: free some space on that file system or choose another folder"
         )
 

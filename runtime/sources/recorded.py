@@ -120,11 +120,17 @@ def bad_frame_summary(source: object) -> dict:
     return {"bad_frames": getattr(source, "bad_frames", 0), "bad_frame_files": files}
 
 
-def open_images(pattern: str) -> ImageListSource:
-    """`--images "dir/*.png"`: glob, sorted lexicographically as the official run.py; 30 Hz clock."""
+def image_paths(pattern: str) -> list[Path]:
+    """The files `--images` names, sorted lexicographically as the official run.py; none is an InputError."""
     paths = [Path(p) for p in sorted(glob.glob(pattern)) if Path(p).is_file()]
     if not paths:
         raise InputError(f"--images {pattern!r} matches no files: quote the pattern and check the folder")
+    return paths
+
+
+def open_images(pattern: str) -> ImageListSource:
+    """`--images "dir/*.png"`: the sorted glob; 30 Hz clock."""
+    paths = image_paths(pattern)
     return ImageListSource(pattern, paths, [round(k / DEFAULT_FPS * 1e9) for k in range(len(paths))])
 
 
@@ -148,12 +154,18 @@ def check_increasing(listing: Path, stamps: list[int], numbers: list[int]) -> No
             )
 
 
+def tum_listing(folder: str | Path) -> Path:
+    """`rgb.txt` of a TUM RGB-D folder; an InputError when it is not there."""
+    listing = Path(folder) / "rgb.txt"
+    if not listing.is_file():
+        raise InputError(f"--tum {folder}: no rgb.txt there: give a TUM RGB-D sequence folder")
+    return listing
+
+
 def open_tum(folder: str | Path) -> ImageListSource:
     """`--tum DIR`: TUM RGB-D layout, `rgb.txt` lines 'timestamp rgb/<file>' ('#' comments)."""
     root = Path(folder)
-    listing = root / "rgb.txt"
-    if not listing.is_file():
-        raise InputError(f"--tum {root}: no rgb.txt there: give a TUM RGB-D sequence folder")
+    listing = tum_listing(root)
     paths, stamps, numbers = [], [], []
     for number, line in enumerate(read_listing(listing), start=1):
         fields = line.split()
@@ -179,15 +191,20 @@ def open_tum(folder: str | Path) -> ImageListSource:
     return ImageListSource(str(root), paths, stamps)
 
 
+def euroc_listing(folder: str | Path) -> Path:
+    """`mav0/cam0/data.csv` (or `cam0/data.csv`) of a EuRoC MAV folder; an InputError when neither is there."""
+    root = Path(folder)
+    for cam in (root / "mav0" / "cam0", root / "cam0"):
+        if (cam / "data.csv").is_file():
+            return cam / "data.csv"
+    raise InputError(f"--euroc {root}: no mav0/cam0/data.csv there: give a EuRoC MAV sequence folder")
+
+
 def open_euroc(folder: str | Path) -> ImageListSource:
     """`--euroc DIR`: EuRoC MAV layout, `mav0/cam0/data.csv` lines 'timestamp_ns,filename'."""
     root = Path(folder)
-    cam = root / "mav0" / "cam0"
-    if not (cam / "data.csv").is_file() and (root / "cam0" / "data.csv").is_file():
-        cam = root / "cam0"
-    listing = cam / "data.csv"
-    if not listing.is_file():
-        raise InputError(f"--euroc {root}: no mav0/cam0/data.csv there: give a EuRoC MAV sequence folder")
+    listing = euroc_listing(root)
+    cam = listing.parent
     paths, stamps, numbers = [], [], []
     for number, line in enumerate(read_listing(listing), start=1):
         if not line.strip() or line.startswith("#"):
@@ -205,13 +222,18 @@ def open_euroc(folder: str | Path) -> ImageListSource:
     return ImageListSource(str(root), paths, stamps)
 
 
+def video_path(path: str | Path) -> Path:
+    """`--video FILE` as a Path; an InputError when there is no such file."""
+    if not Path(path).is_file():
+        raise InputError(f"--video {path}: no such file")
+    return Path(path)
+
+
 class VideoSource:
     """Frames of a video file (OpenCV decoder), timestamps from the container's frame times."""
 
     def __init__(self, path: str | Path) -> None:
-        self.path = Path(path)
-        if not self.path.is_file():
-            raise InputError(f"--video {self.path}: no such file")
+        self.path = video_path(path)
         self.name = str(self.path)
         probe = cv2.VideoCapture(str(self.path))
         opened = probe.isOpened()

@@ -41,12 +41,18 @@ class TopicInfo:
         return self.msgtype in IMAGE_TYPES
 
 
-def open_reader(path: str | Path, option: str = "--rosbag") -> Any:
-    """An opened `rosbags.highlevel.AnyReader`; InputError (one line) for a missing, damaged or empty bag."""
-    highlevel = _rosbags()
+def bag_path(path: str | Path, option: str = "--rosbag") -> Path:
+    """The bag's path; InputError (one line) when nothing is there (checked before the output folder)."""
     bag = Path(path)
     if not bag.exists():
         raise InputError(f"{option} {bag}: no such file or folder: give a ROS 1 .bag file or a ROS 2 bag folder")
+    return bag
+
+
+def open_reader(path: str | Path, option: str = "--rosbag") -> Any:
+    """An opened `rosbags.highlevel.AnyReader`; InputError (one line) for a missing, damaged or empty bag."""
+    highlevel = _rosbags()
+    bag = bag_path(path, option)
     if bag.is_file() and bag.suffix != ".bag":
         raise InputError(
             f"{option} {bag}: a ROS 2 bag is the folder holding metadata.yaml, a ROS 1 bag ends in .bag: give one"

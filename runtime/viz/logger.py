@@ -6,14 +6,17 @@ spawned process at idle priority shares no GIL and runs only on CPU time the SLA
 `submit` is all the run calls: a put that never blocks (when the view is behind, the event is
 dropped and counted); a feeder thread pickles and sends. `start` spawns the process and waits
 until it has opened the targets, so a port in use or an unwritable recording is one error line
-before any frame. A failure later on (a viewer that went away, a full disk under the recording,
-the process gone) is one warning and the view stops; the run goes on. `close` lets the process
+before any frame. A view that does not start in time (a CPU so busy that spawning Python and
+importing rerun takes longer) is one warning, and the run goes on without it. A failure later on
+(a viewer that went away, a full disk under the recording, the process gone) is one warning and
+the view stops; the run goes on. `close` lets the process
 drain its queue and finish the recording, within a bound: a Rerun that hangs (its file sink
 blocks every flush after a write error) is ended, never waited for.
 """
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import queue
@@ -91,6 +94,7 @@ class VizLogger:
         self._feeder = threading.Thread(target=self._feed, name="viz-feed", daemon=True)
         self._dropped: Counter[str] = Counter()
         self._stopped = False
+        self._stop_reason: str | None = None
 
     @property
     def dropped(self) -> int:
@@ -99,15 +103,19 @@ class VizLogger:
 
     @property
     def serves_web(self) -> bool:
-        return any(target.kind == "web" for target in self.options.targets)
+        """A web viewer is up (one that never started or has stopped keeps nobody waiting)."""
+        return not self._stopped and any(target.kind == "web" for target in self.options.targets)
 
     def start(self) -> None:
-        """Spawn the view and wait until its targets are open; ConfigError with the fix when one is not."""
+        """Spawn the view and wait until its targets are open; ConfigError with the fix when one is not.
+
+        A view that has not answered within START_TIMEOUT_S is ended with one warning: the run goes on."""
         with stops_blocked():
             self._process.start()
         if not self._conn.poll(START_TIMEOUT_S):
             self._process.kill()
-            raise ConfigError(f"--viz: the view did not start within {START_TIMEOUT_S:.0f} s: run without --viz")
+            self._stop_with(f"the view did not start within {START_TIMEOUT_S:g} s on this busy CPU")
+            return
         kind, payload = self._conn.recv()
         if kind == "error":
             self._process.join(CLOSE_TIMEOUT_S)
@@ -129,6 +137,11 @@ class VizLogger:
         self._dropped[type(event).__name__] += 1
         return False
 
+    def run_done(self) -> None:
+        """The run's own work is done (its outputs are written): the view goes back to normal priority,
+        so its last events and the recording's end do not wait for an idle CPU."""
+        normal_priority(self._process.pid)
+
     def _feed(self) -> None:
         """Pickle and send queued events to the view (this thread waits when the view is behind, not the run)."""
         while True:
@@ -144,15 +157,17 @@ class VizLogger:
     def close(self, timeout_s: float = CLOSE_TIMEOUT_S) -> VizReport:
         """Let the view log what is queued and finish the recording, then end it.
 
-        It may take as long as it keeps taking events (at idle priority a recorded run's final
-        map can take a while), but not `timeout_s` without taking one, nor `CLOSE_MAX_S` in all.
+        It runs at normal priority from here on (the run's own work is done), and may take as long
+        as it keeps taking events, but not `timeout_s` without taking one, nor `CLOSE_MAX_S` in all.
         """
         logged: dict[str, int] = {}
         dropped = Counter(self._dropped)
         error = None
         try:
             if self._stopped:
+                error = self._stop_reason
                 raise EOFError
+            self.run_done()
             self._queue.put(_STOP, timeout=timeout_s)
             if self._finished(timeout_s):
                 logged, child_dropped, error = self._conn.recv()
@@ -160,7 +175,7 @@ class VizLogger:
             else:
                 error = "the view did not finish in time"
         except (queue.Full, EOFError, OSError):
-            error = f"the view process ended (exit code {self._process.exitcode})"
+            error = error or f"the view process ended (exit code {self._process.exitcode})"
         self._process.join(timeout_s)
         if self._process.is_alive():
             self._process.kill()
@@ -180,7 +195,18 @@ class VizLogger:
 
     def _stop_with(self, error: str) -> None:
         self._stopped = True
+        self._stop_reason = error
         print(f"{PROGRAM}: warning: viz stopped ({error}); the run goes on", file=sys.stderr)
+
+
+def normal_priority(pid: int | None) -> None:
+    """Put the view back on the normal scheduler (from SCHED_IDLE; allowed without privileges).
+
+    Where it had to use nice 19 instead, that stays: only a privileged process may lower a nice value."""
+    if pid is None:
+        return
+    with contextlib.suppress(AttributeError, OSError):
+        os.sched_setscheduler(pid, os.SCHED_OTHER, os.sched_param(0))
 
 
 def start_viz(options: VizOptions, conf_thres: float) -> VizLogger | None:
@@ -196,6 +222,7 @@ def end_viz(logger: VizLogger | None, stopped: Callable[[], bool]) -> None:
     """A web viewer stays up until a stop signal (`stopped()`); then finish the view and say what reached it."""
     if logger is None:
         return
+    logger.run_done()  # a web viewer still being browsed is served at normal priority
     if logger.serves_web and not stopped():
         print(f"{PROGRAM}: viz: the run is done; the web viewer stays up until Ctrl-C", file=sys.stderr)
         while not stopped():

@@ -1,8 +1,10 @@
 """The view's process: opens the targets, logs events until told to stop, reports, finishes the recording.
 
 Spawned by `runtime.viz.logger.VizLogger`; the only process that imports `rerun`. It ignores the
-stop signals (a Ctrl-C reaches the whole process group; the run decides when the view ends), runs
-at idle priority, and exits by itself when the run is gone.
+stop signals (a Ctrl-C reaches the whole process group; the run decides when the view ends),
+starts at the run's priority (importing rerun and opening the targets must not wait for an idle
+CPU, which a robot whose network keeps every core busy never has), then lowers itself to idle
+priority before the first event, and exits by itself when the run is gone.
 """
 
 from __future__ import annotations
@@ -28,7 +30,6 @@ PARENT_CHECK_S = 1.0
 def viz_main(options: VizOptions, conf_thres: float, events: Any, conn: Any, parent: int) -> None:
     """Open the targets, log events until told to stop (or the parent is gone), report, finish."""
     ignore_stops()
-    _idle_priority()
     _leave_resource_tracker()
     try:
         stream, lines = _open(options)
@@ -38,6 +39,7 @@ def viz_main(options: VizOptions, conf_thres: float, events: Any, conn: Any, par
     from runtime.viz.scene import RerunScene
 
     conn.send(("ready", lines))
+    _idle_priority()  # from here on the view only gets what the SLAM leaves
     scene = RerunScene(stream, view_max=options.view_max, conf_thres=conf_thres)
     logged: Counter[str] = Counter()
     dropped: Counter[str] = Counter()

@@ -61,6 +61,7 @@ class RecordedViz:
     def finish(self, slam: Any) -> None:
         """After the output folder is written: every keyframe with its final maps and pose (also those
         dropped while the view was behind), every loop edge — waiting for the view, within a bound."""
+        self.logger.run_done()  # the view catches up at normal priority
         self._deadline = time.monotonic() + FINAL_WAIT_S
         frame = max(slam.stats().frames - 1, 0)
         self._snap(slam, frame)

@@ -2,23 +2,20 @@
 
 The official configs name `pretrains/ORBvoc.txt` (DBoW retrieval), and so do our presets. That
 file ships with the official repository, not with vista-edge: when it is not there, the run
-falls back to `TokenRetrieval` with one warning line instead of failing, and records that it
-did. Any other `vocab_path` is the user's own choice, so a missing one stays an error. A
-relative path is taken from the working directory, as the official code does.
+falls back to `TokenRetrieval` instead of failing, quietly (a first run from a fresh clone has no
+such file), and records that it did. The CLI prints `fallback_warning` when the user's own YAML
+names that path. Any other `vocab_path` is the user's own choice, so a missing one stays an
+error. A relative path is taken from the working directory, as the official code does.
 """
 
 from __future__ import annotations
 
-import logging
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from vista_edge.loops.retrieval import BowRetrieval, Retrieval, TokenRetrieval
 
-log = logging.getLogger(__name__)
-
 OFFICIAL_VOCABULARY = "pretrains/ORBvoc.txt"
-_warned: set[str] = set()  # one warning per process, also when a flow_stride run restarts its Slam
 
 
 @dataclass(frozen=True)
@@ -42,16 +39,21 @@ def choose_retrieval(vocab_path: str | None) -> tuple[Retrieval, RetrievalRecord
         return TokenRetrieval(), RetrievalRecord("tokens", None)
     path = Path(vocab_path).expanduser().absolute()
     if not path.is_file() and vocab_path == OFFICIAL_VOCABULARY:
-        reason = f"{path} not found"
-        if str(path) not in _warned:
-            _warned.add(str(path))
-            log.warning(
-                "warning: vocab_path %s: %s, so loop retrieval uses the encoder tokens; for the official DBoW "
-                "retrieval copy ORBvoc.txt from the official ViSTA-SLAM repository (pretrains/ORBvoc.txt) there, "
-                "or train one with `vista-edge vocab build` and set vocab_path (null: tokens, no warning)",
-                vocab_path,
-                reason,
-            )
-        return TokenRetrieval(), RetrievalRecord("tokens", vocab_path, fallback=reason)
+        return TokenRetrieval(), RetrievalRecord("tokens", vocab_path, fallback=f"{path} not found")
     retrieval = BowRetrieval.from_vocabulary(path)  # a missing or malformed file: one-line InputError
     return retrieval, RetrievalRecord("dbow", vocab_path, str(path), path.stat().st_size)
+
+
+def official_vocabulary_missing(vocab_path: str | None) -> bool:
+    """True when `vocab_path` is the official path and no file is there: the run will use token retrieval."""
+    return vocab_path == OFFICIAL_VOCABULARY and not Path(vocab_path).expanduser().absolute().is_file()
+
+
+def fallback_warning(vocab_path: str) -> str:
+    """The one line for a user who named the official vocabulary that is not there."""
+    path = Path(vocab_path).expanduser().absolute()
+    return (
+        f"warning: vocab_path {vocab_path}: {path} not found, so loop retrieval uses the encoder tokens; for the "
+        "official DBoW retrieval copy ORBvoc.txt from the official ViSTA-SLAM repository (pretrains/ORBvoc.txt) "
+        "there, or train one with `vista-edge vocab build` and set vocab_path (null: tokens, no warning)"
+    )
