@@ -153,7 +153,7 @@ def test_cli_video_realtime_tiny_model_streams_then_stops_cleanly(tmp_path, stop
         str(out),
     ]
     process = subprocess.Popen(
-        command, cwd=REPO, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(REPO)}
+        command, cwd=tmp_path, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(REPO)}
     )
     # model loading, then 40 poses (the video lasts 5 s, so the signal stops it): counted, not slept for
     listener.wait_for("ODOMETRY", 40, timeout_s=120, alive=lambda: process.poll() is None)
@@ -221,7 +221,7 @@ def test_mavproxy_routes_the_stream_unchanged(tmp_path):
 
 def test_missing_camera_is_one_error_line_and_exit_2(tmp_path):
     command = [sys.executable, "-m", "runtime.cli", "--camera", "/dev/video_vista_absent", "-o", str(tmp_path)]
-    result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=60)
+    result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=60)
     assert result.returncode == 2
     errors = [line for line in result.stderr.splitlines() if "error:" in line]
     assert errors == [
@@ -239,7 +239,7 @@ def test_cli_frontend_factory_runs_the_users_frontend_and_stamps_poses_with_the_
     command += ["--frontend-factory", "live_factories:loop2_oracle", "--udp-json", f"127.0.0.1:{free_udp_port()}"]
     command += ["-q", "-o", str(out)]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(REPO / "tests")])}
-    result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, env=env, timeout=180)
+    result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, env=env, timeout=180)
     assert result.returncode == 0, result.stderr
     summary = json.loads((out / "live_summary.json").read_text())
     assert summary["tracked"] >= 0.8 * summary["frames"] > 60 and summary["keyframes"] >= 10
@@ -263,7 +263,7 @@ def test_a_bad_frontend_factory_is_one_line_and_exit_2(tmp_path, spec, message):
     command = [sys.executable, "-m", "runtime.cli", "--tum", str(REPO / "samples" / "loop2_short"), "--realtime"]
     command += ["--frontend-factory", spec, "--udp-json", "127.0.0.1:9", "-q", "-o", str(tmp_path / "out")]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(REPO / "tests")])}
-    result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, env=env, timeout=120)
+    result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, env=env, timeout=120)
     assert result.returncode == 2, result.stderr
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert message in lines[-1] and "Traceback" not in result.stderr

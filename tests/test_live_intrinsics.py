@@ -8,7 +8,7 @@ import subprocess
 import sys
 
 import numpy as np
-from conftest import EUROC_MICRO, REPO, TINY_MODEL
+from conftest import EUROC_MICRO, TINY_MODEL
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -70,7 +70,7 @@ def test_the_tiny_model_on_a_still_camera_streams_lost_frames_and_says_why(tmp_p
     out = tmp_path / "out"
     command = [sys.executable, "-m", "runtime.cli", "--euroc", str(EUROC_MICRO), "--realtime"]
     command += ["--model", str(TINY_MODEL), "--udp-json", "127.0.0.1:9", "-o", str(out)]
-    done = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=300)
+    done = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     summary = json.loads((out / "live_summary.json").read_text())
     assert summary["tracked"] == 0 and summary["lost"] == summary["frames"] > 0

@@ -41,7 +41,7 @@ def start_vista_edge(tum, out, port: int) -> subprocess.Popen:
     command += ["--mavlink", f"udpin:127.0.0.1:{port}", f"--gps-origin={ORIGIN}"]
     command += ["--frontend-factory", "live_factories:still_oracle", "-q", "-o", str(out)]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(REPO / "tests")])}
-    return subprocess.Popen(command, cwd=REPO, env=env, stderr=(out.parent / "vista-edge.stderr").open("w"))
+    return subprocess.Popen(command, cwd=out.parent, env=env, stderr=(out.parent / "vista-edge.stderr").open("w"))
 
 
 def stop(process: subprocess.Popen) -> int:

@@ -16,7 +16,7 @@ import threading
 
 import numpy as np
 import pytest
-from conftest import REPO, SAMPLE, TINY_MODEL, write_short_tum
+from conftest import SAMPLE, TINY_MODEL, write_short_tum
 from triton_helpers import ServeProcess, free_tcp_port
 
 from runtime.frontend import OnnxFrontend
@@ -120,7 +120,7 @@ def test_three_concurrent_robots_never_see_each_others_views(server, local):
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
     command = [sys.executable, "-m", "runtime.cli", *args]
-    return subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=600)
+    return subprocess.run(command, capture_output=True, text=True, timeout=600)  # in the test's own folder
 
 
 @pytest.mark.parametrize(

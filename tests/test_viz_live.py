@@ -29,7 +29,7 @@ def test_live_run_records_the_growing_map(tmp_path: Path) -> None:
     command += ["--frontend-factory", "live_factories:loop2_oracle", "--udp-json", f"127.0.0.1:{free_udp_port()}"]
     command += ["-o", str(out), "--viz", f"save:{tmp_path / 'live.rrd'}"]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(REPO / "tests")])}
-    result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, env=env, timeout=240)
+    result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, env=env, timeout=240)
     assert result.returncode == 0, result.stderr
     assert "viz: logged" in result.stderr and "Traceback" not in result.stderr
     summary = json.loads((out / "live_summary.json").read_text())

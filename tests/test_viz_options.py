@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import REPO, write_short_tum
+from conftest import write_short_tum
 
 from runtime.cli import main
 from runtime.viz.options import OFFICIAL_RECORDING, VizTarget, parse_target, viz_options
@@ -123,7 +123,7 @@ def test_without_viz_rerun_is_never_imported(tiny_tum: Path, tmp_path: Path) -> 
         f"code = main(['--tum', {str(tiny_tum)!r}, '-o', {str(out)!r}, '--config', 'tumrgbd', '-q'])\n"
         "print(code, sorted(m for m in sys.modules if m.split('.')[0] in ('rerun', 'rerun_bindings', 'pyarrow')))\n"
     )
-    result = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=300)
+    result = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert result.stdout.split(maxsplit=1) == ["0", "[]\n"], result.stderr
     assert json.loads((out / "summary.json").read_text())["frames"] == 4
 

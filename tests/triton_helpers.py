@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from conftest import REPO, TINY_MODEL
+from conftest import TINY_MODEL
 
 START_TIMEOUT_S = 90.0
 
@@ -41,7 +41,9 @@ class ServeProcess:
         command = [sys.executable, "-m", "runtime.cli", "serve", str(TINY_MODEL), "--port", str(self.port)]
         command += ["--address", "127.0.0.1", "--providers", "cpu", *self.extra]
         with self.log.open("ab") as log:
-            self.process = subprocess.Popen(command, cwd=REPO, stdout=log, stderr=log, start_new_session=True)
+            self.process = subprocess.Popen(
+                command, cwd=self.log.parent, stdout=log, stderr=log, start_new_session=True
+            )
         self._wait_ready()
         return self
 
