@@ -42,30 +42,81 @@ class RecordedFrames:
         self.closed = True
 
 
-def test_realtime_replays_at_the_recorded_rate_with_host_timestamps():
-    source = RealtimeSource(RecordedFrames(25))
+def test_realtime_stamps_frames_with_the_host_monotonic_clock():
     start = time.monotonic_ns()
+    source = RealtimeSource(RecordedFrames(5), speed=10.0)
     frames = list(source)
-    elapsed = (time.monotonic_ns() - start) * 1e-9
+    source.close()
+    stamps = np.array([f.timestamp_ns for f in frames])
+    assert stamps[0] >= start and np.all(np.diff(stamps) > 0) and stamps[-1] <= time.monotonic_ns()
+
+
+class WatchedFrames(RecordedFrames):
+    """Recorded frames that count how far the replay has read: a frame is read only once the one before is out."""
+
+    def __init__(self, count: int) -> None:
+        super().__init__(count)
+        self.read = 0
+        self.changed = threading.Condition()
+
+    def __iter__(self):
+        for frame in super().__iter__():
+            with self.changed:
+                self.read += 1
+                self.changed.notify_all()
+            yield frame
+        with self.changed:
+            self.read = self.count + 1
+            self.changed.notify_all()
+
+
+class SimulatedClock:
+    """Host time that moves only when the replay sleeps: pacing is checked exactly, whatever the machine's load.
+
+    Each sleep also waits (in real time) until the consumer has taken every frame put so far, so a
+    consumer that keeps up in simulated time is never outrun by a thread the machine runs faster."""
+
+    def __init__(self, inner: WatchedFrames, taken: list, start_ns: int = 1_000_000_000) -> None:
+        self.inner, self.taken = inner, taken
+        self.now_ns = start_ns
+
+    def clock(self) -> int:
+        return self.now_ns
+
+    def sleep(self, seconds: float) -> None:
+        self.now_ns += round(seconds * 1e9)
+        deadline = time.monotonic() + 30
+        while len(self.taken) < self.inner.read - 1 and time.monotonic() < deadline:
+            time.sleep(0.001)
+
+
+def test_realtime_replays_at_the_recorded_rate_with_host_timestamps():
+    inner, frames = WatchedFrames(25), []
+    host = SimulatedClock(inner, frames)
+    source = RealtimeSource(inner, clock=host.clock, sleep=host.sleep)
+    for frame in source:
+        frames.append(frame)  # the clock sees each take
     source.close()
     assert [f.seq for f in frames] == list(range(25)) and source.dropped == 0
-    assert elapsed == pytest.approx(24 / RATE_HZ, abs=0.15)
     stamps = np.array([f.timestamp_ns for f in frames])
-    assert stamps[0] >= start and np.all(np.diff(stamps) > 0)
-    assert np.median(np.diff(stamps)) * 1e-9 == pytest.approx(1 / RATE_HZ, abs=0.004)
+    assert stamps[0] == 1_000_000_000 and stamps[-1] - stamps[0] == round(24 / RATE_HZ * 1e9)
+    assert np.all(np.diff(stamps) == round(1e9 / RATE_HZ))  # each frame at its recorded instant, host clock
+    assert [f.source_ns for f in frames] == [5_000_000_000 + round(k / RATE_HZ * 1e9) for k in range(25)]
     assert source.inner.closed
 
 
 def test_a_slow_consumer_gets_the_newest_frame_and_the_rest_are_dropped():
-    source = RealtimeSource(RecordedFrames(40), speed=2.0)  # 100 Hz
+    inner = WatchedFrames(40)
+    source = RealtimeSource(inner, speed=1000.0)
     seen = []
     for frame in source:
         seen.append(frame.seq)
-        time.sleep(0.035)  # a ~28 Hz frame loop
+        with inner.changed:  # slower than the camera by construction: three more frames are out before the next take
+            inner.changed.wait_for(lambda seq=frame.seq: inner.read > seq + 4, timeout=30)
     source.close()
-    assert seen[-1] == 39 or seen[-1] >= 36
-    assert len(seen) < 25 and source.dropped == 40 - len(seen)
-    assert seen == sorted(seen)
+    assert seen[-1] == 39 and seen == sorted(seen)  # the newest frame is never lost, order is kept
+    assert np.all(np.diff(seen)[:-1] >= 3) and len(seen) <= 14
+    assert source.dropped == 40 - len(seen)
 
 
 def test_realtime_speed_must_be_positive():

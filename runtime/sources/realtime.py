@@ -10,6 +10,7 @@ the newest frame there: the older one is dropped and counted, as with a V4L2 buf
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import replace
 
 from runtime.sources.base import FrameSource
@@ -18,13 +19,25 @@ from vista_edge.errors import ConfigError
 
 
 class RealtimeSource(CaptureThreadSource):
-    """Wraps a recorded `FrameSource`; iterate it like a live camera (see the module docstring)."""
+    """Wraps a recorded `FrameSource`; iterate it like a live camera (see the module docstring).
 
-    def __init__(self, inner: FrameSource, speed: float = 1.0) -> None:
+    `clock` (monotonic nanoseconds) and `sleep` (seconds) are the host's; tests pass a simulated pair.
+    """
+
+    def __init__(
+        self,
+        inner: FrameSource,
+        speed: float = 1.0,
+        *,
+        clock: Callable[[], int] = time.monotonic_ns,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
         if not speed > 0:
             raise ConfigError(f"--realtime-speed must be positive, got {speed}")
         self.inner = inner
         self.speed = speed
+        self._clock = clock
+        self._sleep = sleep
         self.name = f"{inner.name} (realtime x{speed:g})"
         super().__init__("realtime-replay")
 
@@ -35,13 +48,13 @@ class RealtimeSource(CaptureThreadSource):
             first_stamp = 0
             for frame in self.inner:
                 if start_host is None:
-                    start_host, first_stamp = time.monotonic_ns(), frame.timestamp_ns
+                    start_host, first_stamp = self._clock(), frame.timestamp_ns
                 due = start_host + round((frame.timestamp_ns - first_stamp) / self.speed)
-                while not self._stop.is_set() and (wait_ns := due - time.monotonic_ns()) > 0:
-                    time.sleep(min(0.005, wait_ns * 1e-9))
+                while not self._stop.is_set() and (wait_ns := due - self._clock()) > 0:
+                    self._sleep(min(0.005, wait_ns * 1e-9))
                 if self._stop.is_set():
                     break
-                self.slot.put(replace(frame, timestamp_ns=time.monotonic_ns(), source_ns=frame.timestamp_ns))
+                self.slot.put(replace(frame, timestamp_ns=self._clock(), source_ns=frame.timestamp_ns))
         except BaseException as err:  # re-raised in the consumer's thread
             error = err
         finally:
