@@ -60,27 +60,42 @@ def test_odometry_over_udp_has_the_frames_ardupilot_accepts(udp_pair):
     assert output.latency.summary().count == 30
 
 
+def pump_until(reader, name: str, count: int, timeout_s: float = 30.0) -> None:
+    """Read until `count` messages `name` arrived: what was sent is waited for, never a fixed time."""
+    deadline = time.monotonic() + timeout_s
+    while len(reader.of_type(name)) < count and time.monotonic() < deadline:
+        reader.pump(0.05)
+
+
 def test_rate_is_capped_at_50_hz(udp_pair):
     sock, port = udp_pair
     output = MavlinkOutput(MavlinkConfig(parse_endpoint(f"udpout:127.0.0.1:{port}")))
     reader = socket_reader(sock)
-    stream(output, 60, period_ns=10_000_000)  # a 100 Hz camera
-    reader.pump(0.2)
-    output.close()
+    stream(output, 60, period_ns=10_000_000)  # a 100 Hz camera: the cap goes by capture time, not arrival
+    output.close()  # sends what is pending
+    sent = output.counts.by_message["ODOMETRY"]
+    pump_until(reader, "ODOMETRY", sent)
     times = np.array([m.time_usec for m in reader.of_type("ODOMETRY")])
-    assert 25 <= len(times) <= 31
-    assert np.min(np.diff(times)) >= 18_000
+    assert output.counts.dropped_rate == 30 and sent + output.counts.replaced == 30  # every other frame goes
+    assert len(times) == sent and np.min(np.diff(times)) >= 18_000
 
 
 def test_heartbeat_is_1_hz(udp_pair):
+    """On a simulated clock: a heartbeat at start, then one each second of it, however late the threads run."""
     sock, port = udp_pair
-    output = MavlinkOutput(MavlinkConfig(parse_endpoint(f"udpout:127.0.0.1:{port}")))
+    now = [100.0]
+    output = MavlinkOutput(MavlinkConfig(parse_endpoint(f"udpout:127.0.0.1:{port}")), clock=lambda: now[0])
     reader = socket_reader(sock)
-    reader.pump(2.3)
+    pump_until(reader, "HEARTBEAT", 1)
+    steps = [(100.5, 1), (101.0, 2), (101.9, 2), (102.0, 3), (103.5, 4)]  # simulated time, heartbeats by then
+    for seq, (t, heartbeats) in enumerate(steps):
+        now[0] = t
+        output.submit(make_sample(seq, round(t * 1e9)))  # wakes the sender, which reads the clock
+        pump_until(reader, "ODOMETRY", seq + 1)
+        pump_until(reader, "HEARTBEAT", heartbeats)
+        reader.pump(0.1)
+        assert len(reader.of_type("HEARTBEAT")) == heartbeats, t
     output.close()
-    arrivals = [t for m, t in zip(reader.messages, reader.arrival_s, strict=True) if m.get_type() == "HEARTBEAT"]
-    assert len(arrivals) in (3, 4)
-    assert np.diff(arrivals) == pytest.approx(1.0, abs=0.15)
 
 
 def test_flight_controller_side_timesync_attitude_sysid_and_origin(udp_pair):
@@ -162,7 +177,10 @@ def test_unplugged_serial_port_is_reopened(capsys):
     output = MavlinkOutput(MavlinkConfig(parse_endpoint(f"{os.ttyname(slave)}:921600")))
     output.link._fail(output.link._transport, OSError("device disconnected"))  # what an unplug raises
     assert not output.link.is_up
-    time.sleep(1.2)
+    deadline = time.monotonic() + 30
+    while not output.link.is_up and time.monotonic() < deadline:  # reopened after its retry second: waited for
+        time.sleep(0.05)
+    assert output.link.is_up
     reader = fd_reader(master)
     stream(output, 3)
     reader.pump(0.3)

@@ -17,6 +17,7 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -124,10 +125,15 @@ def is_flight_controller(heartbeat: mavlink2.MAVLink_message) -> bool:
 
 
 class MavlinkOutput:
-    """Streams pose samples to a flight controller; see the module docstring."""
+    """Streams pose samples to a flight controller; see the module docstring.
 
-    def __init__(self, config: MavlinkConfig, link: ReopeningLink | None = None) -> None:
+    `clock` (monotonic seconds) schedules the heartbeat; tests pass a simulated one."""
+
+    def __init__(
+        self, config: MavlinkConfig, link: ReopeningLink | None = None, clock: Callable[[], float] = time.monotonic
+    ) -> None:
         self.config = config
+        self._clock = clock
         self.link = link if link is not None else ReopeningLink(config.endpoint, label="mavlink")
         self._file = _LinkFile(self.link)
         self._mav = mavlink2.MAVLink(self._file, srcSystem=config.source_system or 1, srcComponent=COMPONENT_VIO)
@@ -253,10 +259,10 @@ class MavlinkOutput:
                 self._send(message_interval_request(self._mav, target_system, message_id, rate_hz))
 
     def _send_loop(self) -> None:
-        next_heartbeat = time.monotonic()
+        next_heartbeat = self._clock()
         while True:
             with self._wake:
-                timeout = max(0.0, next_heartbeat - time.monotonic())
+                timeout = min(max(0.0, next_heartbeat - self._clock()), HEARTBEAT_PERIOD_S)
                 if not self._pending and not self._stop.is_set():
                     self._wake.wait(timeout)
                 samples = list(self._pending)
@@ -264,9 +270,9 @@ class MavlinkOutput:
                 stopping = self._stop.is_set()
             for sample in samples:
                 self._send_pose(sample)
-            if time.monotonic() >= next_heartbeat:
+            if self._clock() >= next_heartbeat:
                 self._send_periodic()
-                next_heartbeat = time.monotonic() + HEARTBEAT_PERIOD_S
+                next_heartbeat = self._clock() + HEARTBEAT_PERIOD_S
             if stopping:
                 return
 
