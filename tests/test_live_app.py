@@ -120,14 +120,19 @@ def tracked_ate(folder, oracle: OracleAdapter) -> tuple[float, float]:
 
 class LockstepKeyframes:
     """The keyframe process's work done in the frame loop's thread, each frame's before the next: what the
-    stream does on a recording then depends on the recording only, never on how busy the machine is."""
+    stream does on a recording then depends on the recording only, never on how busy the machine is.
 
-    def __init__(self, backend: SlamBackend) -> None:
+    Like a keyframe process that is busy for two frames with each one it takes, it is offered every
+    `every`-th frame (and every urgent one)."""
+
+    def __init__(self, backend: SlamBackend, every: int = 3) -> None:
         self.backend = backend
         self.snapshots: list = []
+        self.every, self.offered = every, 0
 
     def offer(self, frame, *, urgent: bool = False) -> None:
-        if self.backend.wants_frame(urgent):
+        self.offered += 1
+        if (urgent or self.offered % self.every == 0) and self.backend.wants_frame(urgent):
             self.snapshots.append(self.backend.take_frame(frame, chosen_ns=frame.timestamp_ns))
         while self.backend.backlog:
             self.snapshots.append(self.backend.run_deferred())

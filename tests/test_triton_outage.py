@@ -124,7 +124,7 @@ def test_a_live_run_stopped_while_the_server_is_down_ends_in_one_line_and_keeps_
         run.wait_for_phase("frames")
     finally:
         serve.kill()
-    time.sleep(1.0)  # frames go on meanwhile; keyframe work now waits for the dead server
+    run.wait_for_line("Triton server unreachable")  # keyframe work now waits for the dead server (not a fixed sleep)
     run.send(signal.SIGTERM)
     started = time.monotonic()
     code = run.finish()

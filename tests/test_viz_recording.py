@@ -113,8 +113,8 @@ def test_sample_run_as_the_readme_gives_it(tmp_path: Path, monkeypatch, capsys) 
     assert main(["--tum", str(SAMPLE), "--viz", "save:out/run.rrd"]) == 0
     err = capsys.readouterr().err
     assert "viz: logged" in err and "-> out/run.rrd" in err and "did not finish" not in err, err
-    rows = check_against_outputs(tmp_path / "out" / "run.rrd", tmp_path / "out")
-    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    rows = check_against_outputs(tmp_path / "out" / "run.rrd", tmp_path / "out" / "run")  # the default folder
+    summary = json.loads((tmp_path / "out" / "run" / "summary.json").read_text())
     assert summary["loops_accepted"] > 0 and "/world/loops" in rows
     frames = {f for batch in rows["/world/camera"] for f in batch.column("frame").to_pylist()}
     assert max(frames) == summary["frames"] - 1  # the camera's last pose is at the last frame
