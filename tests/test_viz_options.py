@@ -146,6 +146,23 @@ def test_a_viewer_that_is_not_there_does_not_stop_the_run(tiny_tum: Path, tmp_pa
     assert "viz: logged" in capsys.readouterr().err
 
 
+def test_a_view_that_does_not_start_in_time_is_one_warning_and_the_run_goes_on(
+    tiny_tum: Path, tmp_path: Path, monkeypatch, capsys
+) -> None:
+    """As on a CPU too busy to spawn Python and import Rerun within the bound (here: no time at all)."""
+    from runtime.viz import logger
+
+    monkeypatch.setattr(logger, "START_TIMEOUT_S", 0.0)
+    out = tmp_path / "out"
+    argv = ["--tum", str(tiny_tum), "-o", str(out), "--config", "tumrgbd", "-q", "--viz", f"save:{tmp_path / 'r.rrd'}"]
+    assert main([*argv, "--viz", "web"]) == 0
+    assert json.loads((out / "summary.json").read_text())["frames"] == 4
+    err = capsys.readouterr().err
+    assert err.count("warning: viz stopped (the view did not start within 0 s") == 1 and "Traceback" not in err
+    assert "stays up until Ctrl-C" not in err  # a web viewer that never started keeps nobody waiting
+    assert "viz: logged nothing" in err.strip().splitlines()[-1]
+
+
 def test_a_view_process_that_dies_does_not_stop_the_run(tiny_tum: Path, tmp_path: Path, monkeypatch, capsys) -> None:
     """The view's process killed mid-run (SIGKILL): one warning, the run writes its folder, exit 0."""
     from runtime.viz import recorded
