@@ -13,6 +13,7 @@ line or a crash's traceback is in it too.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
 import re
 import sys
@@ -27,6 +28,7 @@ from vista_edge.entry import close_at_exit
 from vista_edge.errors import OutputError
 
 PROGRAM = "vista-edge"
+APPEND = os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_CLOEXEC
 JOIN_TIMEOUT_S = 5.0  # a keyframe process that outlives the run must not hold the exit
 _ESCAPES = re.compile(rb"\x1b\[[0-9;]*[A-Za-z]")
 
@@ -43,7 +45,7 @@ class RunLog:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         try:
-            self._file: BinaryIO = open(self.path, "ab")  # noqa: SIM115 - closed in close()
+            self._file: BinaryIO = os.fdopen(_above_stdio(os.open(self.path, APPEND, 0o644)), "ab")
         except OSError as err:
             raise OutputError(
                 f"cannot open --log-file {self.path} ({err.strerror}): choose a writable file in an existing folder"
@@ -110,6 +112,17 @@ class RunLog:
         shown = _ESCAPES.sub(b"", line.rsplit(b"\r", 1)[-1]).rstrip()
         if shown:
             self.write_line(shown.decode("utf-8", "replace"))
+
+
+def _above_stdio(fd: int) -> int:
+    """`fd` moved to 3 or above: a daemon started with descriptor 1 closed gets the log file there, and
+    the tee would then replace the file by its own pipe and copy its lines into itself."""
+    if fd > 2:
+        return fd
+    try:
+        return fcntl.fcntl(fd, fcntl.F_DUPFD_CLOEXEC, 3)
+    finally:
+        os.close(fd)
 
 
 def start_log_file(path: str | Path, argv: list[str]) -> None:
