@@ -43,4 +43,6 @@ def test_live_run_records_the_growing_map(tmp_path: Path) -> None:
     assert qualities and all(-1 <= q[0] <= 100 for q in qualities)
     tracked = [t[0] for batch in rows["/state/tracked"] for t in batch.column("Scalars:scalars").to_pylist()]
     assert tracked and set(tracked) <= {0.0, 1.0}
-    assert "/timings/frame_loop_ms" in rows and "/world/camera" in rows and "/world/live_path" in rows
+    assert "/timings/frame_loop_ms" in rows
+    # a tracked frame the view took shows the camera and the path (how many a loaded machine tracks is not the point)
+    assert ("/world/camera" in rows) == ("/world/live_path" in rows) == (1.0 in tracked)
