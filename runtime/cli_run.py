@@ -22,8 +22,8 @@ from typing import Any
 from runtime.builds import check_single_build
 from runtime.inputs import check_inputs, choose_providers, open_frontend, open_source, provider_choice
 from runtime.live.options import add_live_arguments, wants_live
-from runtime.ros_options import add_ros_arguments, check_ros_options
 from runtime.output_choice import choose_output, claim_default, release_default
+from runtime.ros_options import add_ros_arguments, check_ros_options
 from runtime.run_config import config_origin, config_yaml, named_vocabulary_warning, refused_keys, run_config
 from runtime.run_summary import run_summary
 from runtime.viz.options import add_viz_argument, remove_earlier_recording, viz_options
