@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from runtime.output_choice import choose_output, claim, next_free_folder, release
+from runtime.output_choice import choose_output, claim_default, next_free_folder, release_default
 from vista_edge.config import SlamConfig
 
 
@@ -21,24 +21,24 @@ def test_a_folder_another_run_took_meanwhile_is_passed_over() -> None:
     choice = choose_output(argparse.Namespace(output=None), SlamConfig())
     assert choice.path == "out/run" and choice.is_default and not choice.created
     Path("out/run").mkdir(parents=True)  # a run started at the same moment got there first
-    claimed = claim(choice)
+    claimed = claim_default(choice)
     assert claimed.path == "out/run2" and claimed.label == "the default output folder out/run2"
     assert Path("out/run2").is_dir() and claimed.created == ("out/run2",)
 
 
 def test_release_removes_only_what_claim_made_and_the_run_left_empty() -> None:
-    claimed = claim(choose_output(argparse.Namespace(output=None), SlamConfig()))
+    claimed = claim_default(choose_output(argparse.Namespace(output=None), SlamConfig()))
     assert claimed.created == ("out/run", "out")
-    release(claimed)
+    release_default(claimed)
     assert not Path("out").exists()
-    written = claim(choose_output(argparse.Namespace(output=None), SlamConfig()))
+    written = claim_default(choose_output(argparse.Namespace(output=None), SlamConfig()))
     (Path(written.path) / "summary.json").write_text("{}")
-    release(written)  # a run that wrote anything keeps its folder
+    release_default(written)  # a run that wrote anything keeps its folder
     assert (Path("out/run") / "summary.json").is_file()
 
 
 def test_given_folders_are_taken_as_given_and_never_created(tmp_path: Path) -> None:
-    given = claim(choose_output(argparse.Namespace(output="mine/"), SlamConfig(output_dir="theirs")))
+    given = claim_default(choose_output(argparse.Namespace(output="mine/"), SlamConfig(output_dir="theirs")))
     assert (given.path, given.label, given.created) == ("mine/", "-o mine/", ())
-    configured = claim(choose_output(argparse.Namespace(output=None), SlamConfig(output_dir="theirs")))
+    configured = claim_default(choose_output(argparse.Namespace(output=None), SlamConfig(output_dir="theirs")))
     assert configured.label == "the config's output_dir theirs" and not Path("theirs").exists()
