@@ -150,6 +150,5 @@ def test_a_slam_flight_in_lock_step_stays_fused_and_follows_the_truth(tmp_path, 
     # every tracked frame reached the flight controller; the untracked ones are the start-up's (the
     # first keyframe's latency: no pose in unknown units is ever sent) and are not sent as vision
     assert (
-        summary["tracked"] >= 0.9 * summary["frames"]
-        and summary["links"]["mavlink"]["count"] >= summary["tracked"] - 2
+        summary["tracked"] >= 0.9 * summary["frames"] and summary["links"]["mavlink"]["count"] >= summary["tracked"] - 2
     )
