@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import REPO, write_short_tum
+from conftest import write_short_tum
 
 from runtime.cli import main
 from runtime.viz.options import OFFICIAL_RECORDING, VizTarget, parse_target, viz_options
@@ -123,7 +123,7 @@ def test_without_viz_rerun_is_never_imported(tiny_tum: Path, tmp_path: Path) -> 
         f"code = main(['--tum', {str(tiny_tum)!r}, '-o', {str(out)!r}, '--config', 'tumrgbd', '-q'])\n"
         "print(code, sorted(m for m in sys.modules if m.split('.')[0] in ('rerun', 'rerun_bindings', 'pyarrow')))\n"
     )
-    result = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=300)
+    result = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert result.stdout.split(maxsplit=1) == ["0", "[]\n"], result.stderr
     assert json.loads((out / "summary.json").read_text())["frames"] == 4
 
@@ -144,6 +144,23 @@ def test_a_viewer_that_is_not_there_does_not_stop_the_run(tiny_tum: Path, tmp_pa
     assert time.monotonic() - start < 120
     assert json.loads((out / "summary.json").read_text())["frames"] == 4
     assert "viz: logged" in capsys.readouterr().err
+
+
+def test_a_view_that_does_not_start_in_time_is_one_warning_and_the_run_goes_on(
+    tiny_tum: Path, tmp_path: Path, monkeypatch, capsys
+) -> None:
+    """As on a CPU too busy to spawn Python and import Rerun within the bound (here: no time at all)."""
+    from runtime.viz import logger
+
+    monkeypatch.setattr(logger, "START_TIMEOUT_S", 0.0)
+    out = tmp_path / "out"
+    argv = ["--tum", str(tiny_tum), "-o", str(out), "--config", "tumrgbd", "-q", "--viz", f"save:{tmp_path / 'r.rrd'}"]
+    assert main([*argv, "--viz", "web"]) == 0
+    assert json.loads((out / "summary.json").read_text())["frames"] == 4
+    err = capsys.readouterr().err
+    assert err.count("warning: viz stopped (the view did not start within 0 s") == 1 and "Traceback" not in err
+    assert "stays up until Ctrl-C" not in err  # a web viewer that never started keeps nobody waiting
+    assert "viz: logged nothing" in err.strip().splitlines()[-1]
 
 
 def test_a_view_process_that_dies_does_not_stop_the_run(tiny_tum: Path, tmp_path: Path, monkeypatch, capsys) -> None:
