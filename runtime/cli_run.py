@@ -136,13 +136,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         from runtime.triton.address import parse_address
 
         parse_address(args.frontend)  # a bad address is one line before anything opens
+    check_ros_options(args)  # topic options without a bag: an argument error, before the paths
     check_inputs(args)  # no input, a missing recording, a bad --gps-origin: before the output folder
     vocabulary = named_vocabulary_warning(args, config)
     if vocabulary is not None:
         log.warning(vocabulary)
     args.output = output.path
     viz_options(args, config)  # a bad --viz or rerun_* key: one line before anything is created
-    check_ros_options(args)
     output = claim_default(output)  # the default folder is made now: never one an earlier or a parallel run took
     args.output = output.path
     try:
