@@ -70,7 +70,6 @@ class LoopStats:
     unscaled_frames: int = 0
     keyframe_switches: int = 0
     anchors_received: int = 0
-    anchors_skipped: int = 0
     corrections: int = 0
     loop_closures: int = 0
     urgent_frames: int = 0

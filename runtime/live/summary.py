@@ -50,7 +50,6 @@ def live_summary(loop: LiveLoop, source: Any, wall_s: float, stopped_by: str | N
         "frames_sent_to_keyframe_process": getattr(worker, "sent", 0),
         "urgent_frames": stats.urgent_frames,
         "anchors_received": stats.anchors_received,
-        "anchors_skipped": stats.anchors_skipped,
         "anchors_refused_intrinsics": len(loop.tracker.refused),
         "anchors_untrusted": loop.tracker.untrusted,
         "odometry": {

@@ -29,7 +29,8 @@ from runtime.live.anchor import KeyframeAnchor, TrackResult, implausible_intrins
 from runtime.live.frames import invert_rigid
 from runtime.tracking.alignment import Alignment, AnchorSample, depth_ratio
 from runtime.tracking.camera import ViewMapping
-from runtime.tracking.odometry import FrameRecord, Odometry, OdometryParams
+from runtime.tracking.odometry import Odometry
+from runtime.tracking.odometry_types import FrameRecord, OdometryParams
 from vista_edge.frontend import IMAGE_SIZE
 from vista_edge.pass_check import OdometryPose
 

@@ -24,68 +24,20 @@ from __future__ import annotations
 import time
 from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 
 from runtime.live.frames import invert_rigid
-from runtime.tracking.bundle_adjustment import BundleParams, BundleProblem, bundle_adjust
-from runtime.tracking.initialisation import InitParams, two_view_start
+from runtime.tracking.bundle_adjustment import BundleProblem, bundle_adjust
+from runtime.tracking.initialisation import two_view_start
 from runtime.tracking.local_map import Keyframe, LocalMap
-from runtime.tracking.pnp import PnpParams, project, solve_pnp
+from runtime.tracking.odometry_types import FrameRecord, OdometryFrame, OdometryParams, constant_velocity
+from runtime.tracking.pnp import project, solve_pnp
 from runtime.tracking.relocalisation import Relocaliser
-from runtime.tracking.tracks import Tracker2D, TrackParams, Tracks
-from runtime.tracking.triangulation import TriangulationParams, triangulate
-from vista_edge.geometry import so3
+from runtime.tracking.tracks import Tracker2D, Tracks
+from runtime.tracking.triangulation import triangulate_tracks
 from vista_edge.stage_timer import StageTimer
-
-MAX_EXTRAPOLATION = 10.0  # frames' worth of constant-velocity prediction across a gap
-
-
-@dataclass(frozen=True)
-class OdometryParams:
-    tracks: TrackParams = field(default_factory=TrackParams)
-    pnp: PnpParams = field(default_factory=PnpParams)
-    triangulation: TriangulationParams = field(default_factory=TriangulationParams)
-    init: InitParams = field(default_factory=InitParams)
-    bundle: BundleParams = field(default_factory=lambda: BundleParams(iterations=3))
-    window: int = 5  # keyframes in the bundle adjustment
-    fixed: int = 2  # oldest window keyframes held fixed (gauge and scale)
-    keyframe_min_frames: int = 4
-    keyframe_max_frames: int = 10
-    keyframe_points_ratio: float = 0.5  # fewer tracked points than this share of the last keyframe's: a keyframe
-    keyframe_flow_px: float = 30.0  # median track motion since the last keyframe beyond this: a keyframe
-    thin_points: int = 60  # fewer points than this: long-lived tracks join at the median depth
-    drop_px: float = 4.0  # a track this far off the solved pose is a bad track: it ends
-    cull_px: float = 3.0  # after the bundle adjustment, a point this far off in any keyframe leaves
-    history_frames: int = 150  # frame records kept for late keyframes (5 s at 30 Hz)
-    relocalise_every: int = 3
-    restart_after: int = 6  # lost frames before the odometry starts afresh
-
-
-@dataclass(frozen=True)
-class FrameRecord:
-    """What the odometry knew of one frame: its pose (None if lost), session, its tracks and their depths."""
-
-    capture_ns: int
-    cam_T_world: np.ndarray | None
-    session: int
-    ids: np.ndarray
-    uv: np.ndarray
-    depth: np.ndarray  # (N,) each track's point depth in this camera then (NaN: none, or a guessed one)
-
-
-@dataclass(frozen=True)
-class OdometryFrame:
-    """One frame's outcome; `cam_T_world` None when lost."""
-
-    cam_T_world: np.ndarray | None
-    session: int
-    tracked: int  # tracks with a point
-    inliers: int
-    residual_px: float
-    median_depth: float
-    keyframe: bool
 
 
 class Odometry:
@@ -107,7 +59,7 @@ class Odometry:
         self._tracks = Tracks.empty()
         self._prev: np.ndarray | None = None
         self._motion: list[tuple[int, np.ndarray]] = []  # (capture_ns, cam_T_world) of the last two poses
-        self._reference: tuple[np.ndarray, Tracks] | None = None  # two-view start: first frame's tracks
+        self._reference: tuple[int, Tracks] | None = None  # two-view start: first frame's tracks
         self._since_keyframe = 0
         self._lost_frames = 0
         self._keyframe_points = 0
@@ -196,7 +148,8 @@ class Odometry:
         keyframe = Keyframe(self.keyframes_made, capture_ns, pose, self._tracks.ids.copy(), self._tracks.uv.copy())
         self.keyframes_made += 1
         local = self.map.with_keyframe(keyframe, p.window)
-        local = self._triangulate(local)
+        has, _ = local.lookup(self._tracks.ids)
+        local = triangulate_tracks(local, self._tracks.ids[~has], self.K, p.triangulation)
         local = self._adjust(local)
         local = self._promote(local)
         local = local.keep_points(local.seen_by_window())
@@ -207,21 +160,6 @@ class Odometry:
         self._keyframe_points = int(has.sum())
         self._relocaliser.remember(grey, local.keyframes[-1], local)
         return pose
-
-    def _triangulate(self, local: LocalMap) -> LocalMap:
-        """Tracks alive now, without a point, seen by two or more window keyframes: points where all views agree."""
-        view, ids, uv = local.observations()
-        has, _ = local.lookup(self._tracks.ids)
-        wanted = np.isin(ids, self._tracks.ids[~has])
-        view, ids, uv = view[wanted], ids[wanted], uv[wanted]
-        unique, point_row, counts = np.unique(ids, return_inverse=True, return_counts=True)
-        enough = counts[point_row] >= 2
-        if not enough.any():
-            return local
-        unique, point_row = np.unique(ids[enough], return_inverse=True)
-        poses = np.stack([kf.cam_T_world for kf in local.keyframes])
-        result = triangulate(poses, self.K, point_row, view[enough], uv[enough], len(unique), self.params.triangulation)
-        return local.with_points(unique[result.good], result.points[result.good])
 
     def _adjust(self, local: LocalMap) -> LocalMap:
         """Bundle adjustment over the window; points that still reproject badly leave."""
@@ -256,7 +194,7 @@ class Odometry:
         bad_obs = result.residual_px > p.cull_px
         bad = np.zeros(len(local), bool)
         bad[points_used[np.unique(problem.point_index[bad_obs])]] = True
-        adjusted = type(local)(local.keyframes, local.point_ids, points, local.weak).with_poses(result.cam_T_world)
+        adjusted = replace(local, points=points).with_poses(result.cam_T_world)
         return adjusted.keep_points(~bad)
 
     def _promote(self, local: LocalMap) -> LocalMap:
@@ -283,7 +221,7 @@ class Odometry:
         """Two-view start against the reference frame (the first with tracks since the last loss)."""
         if self._reference is None or len(self._reference[1]) < self.params.init.min_matches // 2:
             self._tracks = self._tracker.replenish(grey, self._tracks)
-            self._reference = (np.array(capture_ns), self._tracks)
+            self._reference = (capture_ns, self._tracks)
             return self._lost()
         first_ns, first = self._reference
         common, at_first, now = np.intersect1d(first.ids, self._tracks.ids, return_indices=True)
@@ -294,7 +232,7 @@ class Odometry:
             return self._lost()
         ids = common[start.good]
         frames = (
-            Keyframe(self.keyframes_made, int(first_ns), np.eye(4), first.ids, first.uv),
+            Keyframe(self.keyframes_made, first_ns, np.eye(4), first.ids, first.uv),
             Keyframe(
                 self.keyframes_made + 1, capture_ns, start.cam_T_world, self._tracks.ids.copy(), self._tracks.uv.copy()
             ),
@@ -324,7 +262,7 @@ class Odometry:
         now = Keyframe(
             self.keyframes_made + 1, self.last_ns, solution.cam_T_world, self._tracks.ids.copy(), self._tracks.uv.copy()
         )
-        self._begin(replace_keyframes(local, (first, now)))
+        self._begin(replace(local, keyframes=(first, now)))
         self._motion = [(now.capture_ns, solution.cam_T_world)]
         last = self.history.popitem()[1]
         self._remember(last.capture_ns, solution.cam_T_world)
@@ -422,20 +360,7 @@ class Odometry:
     # -- bookkeeping ---------------------------------------------------------------------------
 
     def _predict(self, capture_ns: int) -> np.ndarray | None:
-        """This frame's cam_T_world under constant velocity."""
-        if not self._motion:
-            return None
-        if len(self._motion) < 2:
-            return self._motion[-1][1]
-        (t0, pose0), (t1, pose1) = self._motion
-        if t1 <= t0 or capture_ns <= t1:
-            return pose1
-        ratio = min((capture_ns - t1) / (t1 - t0), MAX_EXTRAPOLATION)
-        delta = pose1 @ invert_rigid(pose0)  # camera motion t0 -> t1, in the camera frame
-        step = np.eye(4)
-        step[:3, :3] = so3.exp(so3.log(delta[:3, :3]) * ratio)
-        step[:3, 3] = delta[:3, 3] * ratio
-        return step @ pose1
+        return constant_velocity(self._motion, capture_ns)
 
     def _predicted_pixels(self, predicted: np.ndarray | None) -> np.ndarray | None:
         if predicted is None or self.map is None or not len(self._tracks):
@@ -472,7 +397,3 @@ class Odometry:
 
     def _lost(self, tracked: int = 0) -> OdometryFrame:
         return OdometryFrame(None, self.session, tracked, 0, float("nan"), float("nan"), False)
-
-
-def replace_keyframes(local: LocalMap, keyframes: tuple[Keyframe, ...]) -> LocalMap:
-    return LocalMap(keyframes, local.point_ids, local.points, local.weak)

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from runtime.tracking.local_map import LocalMap
 from runtime.tracking.pnp import project
 
 
@@ -63,6 +64,23 @@ def triangulate(
     parallax = _parallax_deg(cam_T_world, point_row, view, points, n_points)
     good = finite & ~bad & (parallax >= params.min_parallax_deg)
     return Triangulated(points, good, parallax)
+
+
+def triangulate_tracks(
+    local: LocalMap, ids: np.ndarray, K: np.ndarray, params: TriangulationParams = TriangulationParams()
+) -> LocalMap:
+    """`local` with points for the tracks `ids` that two or more of its keyframes saw, where all views agree."""
+    view, seen, uv = local.observations()
+    wanted = np.isin(seen, ids)
+    view, seen, uv = view[wanted], seen[wanted], uv[wanted]
+    _, point_row, counts = np.unique(seen, return_inverse=True, return_counts=True)
+    enough = counts[point_row] >= 2
+    if not enough.any():
+        return local
+    unique, point_row = np.unique(seen[enough], return_inverse=True)
+    poses = np.stack([kf.cam_T_world for kf in local.keyframes])
+    result = triangulate(poses, K, point_row, view[enough], uv[enough], len(unique), params)
+    return local.with_points(unique[result.good], result.points[result.good])
 
 
 def _parallax_deg(
