@@ -6,7 +6,7 @@
     /tmp/ov/bin/python benchmarks/frontend.py --from /tmp/vbench           # no torch: e.g. an onnxruntime-openvino venv
 
 With OpenVINOExecutionProvider in the onnxruntime build (`pip install -e '.[openvino]'`), the
-OpenVINO EP (device CPU, options from `runtime.providers`) is timed beside the default CPU provider,
+OpenVINO EP (device CPU, options from `runtime.onnx.providers`) is timed beside the default CPU provider,
 fp32 and int8; with the GPU build (`.[gpu]`), CUDA fp32 and TensorRT fp32 / fp16 on the fp32 export
 (engines cached beside the exports: use `--keep DIR` to build them once). `--from DIR` times
 exports made earlier with `--keep DIR` without torch: the baseline is then onnxruntime fp32 on
@@ -15,7 +15,7 @@ the CPU provider and the inputs come from it.
 Times the encoder (one view), the decoder + pose head (one pair) and the point head (one
 view) over --repeat runs after two warm-ups, engines interleaved run by run so that load from
 other processes hits all of them alike, all on the same thread count; onnxruntime sessions
-use the runtime's own options (`runtime.sessions.session_options`). Prints best and median ms
+use the runtime's own options (`runtime.onnx.sessions.session_options`). Prints best and median ms
 (on a shared machine the best is the least disturbed estimate of each engine's cost; targets
 are judged on it), ratios against torch eager, the load average before and after, and the issue's
 targets (onnxruntime fp32 <= 0.77x torch, int8 <= 0.25x torch with encoder-token cosine >= 0.999).
@@ -33,8 +33,8 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
-from runtime.providers import parse_choice, plan
-from runtime.sessions import session_options
+from runtime.onnx.providers import parse_choice, plan
+from runtime.onnx.sessions import session_options
 from vista_edge.contract import DECODER, ENCODER, POINT_HEAD
 
 FP32_TARGET = 0.77

@@ -72,7 +72,7 @@ def flight_sequence(name: str) -> Path:
 
 
 def run_live(sequence: Path, cost: NetworkCost, out: Path, duration: float | None, viz: object = None) -> dict:
-    from runtime.cli_run import build_parser
+    from runtime.cli.run import build_parser
     from runtime.live import app
 
     argv = ["--tum", str(sequence), "--realtime", "--udp-json", "127.0.0.1:9", "-q", "-o", str(out)]

@@ -78,8 +78,8 @@ def measure_cost(model_dir: Path, name: str, repeats: int = 5) -> NetworkCost:
     """Best-of-`repeats` per-call times of a real export with the keyframe process's thread count."""
     import numpy as np
 
-    from runtime.frontend import OnnxFrontend
-    from runtime.live.pipeline import keyframe_threads
+    from runtime.keyframes.job import keyframe_threads
+    from runtime.onnx.frontend import OnnxFrontend
 
     frontend = OnnxFrontend(model_dir, threads=keyframe_threads(), check_hashes=False)
     image = np.random.default_rng(0).integers(0, 255, (224, 224, 3), dtype=np.uint8)

@@ -95,7 +95,7 @@ def main() -> None:
     parser.add_argument("--settle", type=float, default=5.0, help="minutes after which RSS is the baseline")
     parser.add_argument("--cost-ms", type=float, default=30.0, help="per network call (encoder, decoder, point head)")
     args = parser.parse_args()
-    from runtime.cli_run import build_parser
+    from runtime.cli.run import build_parser
     from runtime.live import app
 
     sequence = flight_sequence("loop2")

@@ -115,7 +115,7 @@ def main() -> None:
     parser.add_argument("--robots", default="1,2,4")
     parser.add_argument("--rounds", type=int, default=2, help="rounds of every row, interleaved; medians printed")
     args = parser.parse_args()
-    from runtime.frontend import OnnxFrontend
+    from runtime.onnx.frontend import OnnxFrontend
     from vista_edge.contract import read_manifest
 
     counts = [int(x) for x in args.robots.split(",")]

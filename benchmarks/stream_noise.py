@@ -74,7 +74,7 @@ class UdpRecorder:
 
 def stream_of(sequence: Path, cost_name: str, out: Path) -> list[dict]:
     """Run the live loop on the flight and return its tracked UDP JSON samples."""
-    from runtime.cli_run import build_parser
+    from runtime.cli.run import build_parser
     from runtime.live import app
 
     recorder = UdpRecorder()
@@ -95,7 +95,7 @@ def truth_of(sequence: Path) -> tuple[np.ndarray, np.ndarray]:
         sys.path.insert(0, str(REPO / "tests"))
     from scene_flights import flight_trajectory
 
-    from runtime.live.frames import BODY_R_CAM_FORWARD
+    from runtime.stream.frames import BODY_R_CAM_FORWARD
 
     world_T_cam, duration = flight_trajectory(sequence)
     times = np.arange(round(duration * CAMERA_HZ) + 1) / CAMERA_HZ

@@ -36,7 +36,7 @@ def run(folder: str, every: int, latency: int, frames: int | None = None) -> dic
     from oracle import OracleFrontend
     from oracle_frontend import EDGE_TRIM
 
-    from runtime.live.anchor import KeyframeAnchor
+    from runtime.tracking.anchor import KeyframeAnchor
     from runtime.tracking.live_tracker import LiveTracker
     from vista_edge.evaluation import umeyama
     from vista_edge.preprocess import crop_resize, grey

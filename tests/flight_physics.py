@@ -3,7 +3,7 @@
 `TruthTable` samples the flight's continuous camera trajectory (`scene_flights.flight_trajectory`)
 at 1 kHz into the vehicle's true state in NED: position, velocity, attitude, and the IMU a body
 moving so would measure (body rates; specific force, gravity included). The camera is mounted
-forward, looking along the body's x axis (`runtime.live.frames.BODY_R_CAM_FORWARD`).
+forward, looking along the body's x axis (`runtime.stream.frames.BODY_R_CAM_FORWARD`).
 
 `JsonPhysics` answers SITL's servo packets with that state (`JsonBackend`: physics time advances
 one SITL frame per packet, and SITL advances only as we answer). Before `flight_start_s` the vehicle
@@ -32,8 +32,8 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from runtime.live.frames import BODY_R_CAM_FORWARD
 from runtime.sources.base import Frame
+from runtime.stream.frames import BODY_R_CAM_FORWARD
 
 GRAVITY = 9.80665
 JSON_MAGIC = 18458

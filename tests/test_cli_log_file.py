@@ -80,7 +80,7 @@ def test_a_live_run_logs_the_keyframe_process_too(short_tum: Path, tmp_path: Pat
 def test_a_line_redrawn_in_place_is_logged_once_as_last_drawn(tmp_path: Path) -> None:
     log = tmp_path / "tee.log"
     code = (
-        "import sys; from runtime.log_file import RunLog; log = RunLog(sys.argv[1]).start([]); "
+        "import sys; from runtime.cli.log_file import RunLog; log = RunLog(sys.argv[1]).start([]); "
         "sys.stderr.write('\\r[1/3]\\r[2/3]\\r[3/3]\\x1b[K\\n'); sys.stdout.write('done\\npartial'); log.close()"
     )
     run = subprocess.run([sys.executable, "-c", code, str(log)], cwd=REPO, capture_output=True, check=False)

@@ -94,18 +94,13 @@ def test_doctor_console_script(tmp_path: Path) -> None:
 def test_live_keyframe_job_carries_the_choice(tmp_path: Path) -> None:
     import pickle
 
-    from runtime.inputs import choose_providers
-    from runtime.live.pipeline import SlamJob
-    from runtime.providers import parse_choice
+    from runtime.keyframes.job import SlamJob
+    from runtime.onnx.providers import parse_choice
 
     choice = parse_choice("openvino:GPU,cpu", ["cpu.threads=2"])
-    choose_providers(choice)
-    try:
-        job = SlamJob(output=tmp_path)
-        assert pickle.loads(pickle.dumps(job)).providers == choice  # crosses the spawn to the keyframe process
-        assert SlamJob(output=tmp_path, providers=None).providers is None
-    finally:
-        choose_providers(None)
+    job = SlamJob(output=tmp_path, providers=choice)
+    assert pickle.loads(pickle.dumps(job)).providers == choice  # crosses the spawn to the keyframe process
+    assert SlamJob(output=tmp_path).providers is None
 
 
 def test_two_builds_installed_together_stop_the_run_in_one_line(tmp_path: Path) -> None:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 
 from runtime import cli
-from runtime.cli_run import build_parser
-from runtime.cli_values import attach_negative_values
-from runtime.live.options import live_options
+from runtime.cli.live_options import live_options
+from runtime.cli.run import build_parser
+from runtime.cli.values import attach_negative_values
 
 
 @pytest.mark.parametrize(

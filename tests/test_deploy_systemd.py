@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 from conftest import REPO
 
-from runtime.cli_run import build_parser
-from runtime.cli_values import attach_negative_values
-from runtime.live.options import live_options, wants_live
+from runtime.cli.live_options import live_options, wants_live
+from runtime.cli.run import build_parser
+from runtime.cli.values import attach_negative_values
 from runtime.outputs.link import parse_endpoint
 
 UNIT = REPO / "deploy" / "systemd" / "vista-edge.service"

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from export.tiny import tiny_state_dict
-from runtime.frontend import OnnxFrontend
+from runtime.onnx.frontend import OnnxFrontend
 
 SCRIPT = Path(sys.executable).with_name("vista-export")
 

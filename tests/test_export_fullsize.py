@@ -14,7 +14,7 @@ from sta_weights import manifest_weights
 from export.checkpoint import build_model
 from export.config import STAConfig
 from export.pipeline import ExportRequest, export_model
-from runtime.frontend import OnnxFrontend
+from runtime.onnx.frontend import OnnxFrontend
 
 FULL_SEED = 0
 

@@ -33,7 +33,7 @@ from fault_harness import (
     strict_json,
 )
 
-from runtime.live.pose_log import CSV_HEADER
+from runtime.stream.pose_log import CSV_HEADER
 from vista_edge.formats.tum import read_tum
 
 FRAMES = 24
@@ -323,7 +323,7 @@ class _IdleBackend:
 
 @pytest.mark.parametrize("blocking", [False, True])
 def test_a_shorten_request_abandons_a_running_final_pgo(blocking: bool) -> None:
-    from runtime.live.worker import KeyframeProcess
+    from runtime.keyframes.process import KeyframeProcess
 
     worker = KeyframeProcess(_LongFinishJob(blocking))
     worker.wait_ready(lambda: False)

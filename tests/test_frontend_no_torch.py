@@ -21,7 +21,7 @@ SCRIPT = textwrap.dedent(
 
     sys.meta_path.insert(0, NoTorch())
     import numpy as np
-    from runtime.frontend import OnnxFrontend
+    from runtime.onnx.frontend import OnnxFrontend
 
     frontend = OnnxFrontend(sys.argv[1], providers=["CPUExecutionProvider"])
     rng = np.random.default_rng(0)

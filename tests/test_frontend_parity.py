@@ -16,7 +16,7 @@ from sta_weights import fixture_a_checkpoint
 
 from export.cli import main
 from export.verify import TOLERANCES, token_cosine
-from runtime.frontend import OnnxFrontend
+from runtime.onnx.frontend import OnnxFrontend
 from vista_edge.frontend import PairResult
 from vista_edge.intrinsics import estimate_shared_intrinsics
 

@@ -12,9 +12,9 @@ import onnxruntime as ort
 import pytest
 from conftest import TINY_MODEL
 
-from runtime.frontend import OnnxFrontend
-from runtime.providers import ProviderPlan, engine_cache_root, why_not_used
-from runtime.sessions import CPU, plan_providers, report_providers, resolve_providers
+from runtime.onnx.frontend import OnnxFrontend
+from runtime.onnx.providers import ProviderPlan, engine_cache_root, why_not_used
+from runtime.onnx.sessions import CPU, plan_providers, report_providers, resolve_providers
 from vista_edge.contract import MANIFEST_NAME, sha256_file
 from vista_edge.errors import ConfigError, InputError, ModelError
 from vista_edge.frontend import EncodedView

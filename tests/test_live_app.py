@@ -21,15 +21,15 @@ from conftest import REPO, TINY_MODEL
 from live_helpers import MavReader, free_udp_port, socket_reader
 from oracle_frontend import OracleAdapter, render_sequence
 
-from runtime.cli_run import build_parser
+from runtime.cli.run import build_parser
+from runtime.keyframes.backend import SlamBackend
+from runtime.keyframes.job import STREAM_PGO_EVERY, live_config
 from runtime.live import app
-from runtime.live.frames import parse_mounting
-from runtime.live.keyframes import SlamBackend
 from runtime.live.loop import LiveLoop
-from runtime.live.pipeline import STREAM_PGO_EVERY, live_config
-from runtime.live.pose_log import PoseLog
-from runtime.live.scale import MetricScale
 from runtime.sources.recorded import open_tum
+from runtime.stream.frames import parse_mounting
+from runtime.stream.pose_log import PoseLog
+from runtime.stream.scale import MetricScale
 from vista_edge.slam import Slam
 
 pytestmark = pytest.mark.slow

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from runtime.live.frames import (
+from runtime.stream.frames import (
     BODY_R_CAM_DOWN,
     BODY_R_CAM_FORWARD,
     LocalFrame,

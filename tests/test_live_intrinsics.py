@@ -12,7 +12,7 @@ from conftest import EUROC_MICRO, TINY_MODEL
 from hypothesis import given
 from hypothesis import strategies as st
 
-from runtime.live.anchor import MAX_FOV_DEG, MIN_FOV_DEG, KeyframeAnchor, implausible_intrinsics
+from runtime.tracking.anchor import MAX_FOV_DEG, MIN_FOV_DEG, KeyframeAnchor, implausible_intrinsics
 from runtime.tracking.live_tracker import LiveTracker
 from vista_edge.frontend import IMAGE_SIZE
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from test_slam_graph import ExactFrontend, frames
 
-from runtime.live.keyframes import SlamBackend
-from runtime.live.pipeline import live_config
+from runtime.keyframes.backend import SlamBackend
+from runtime.keyframes.job import live_config
 from runtime.sources.base import Frame
 from vista_edge.slam import Slam
 

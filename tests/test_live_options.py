@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from runtime.cli_run import build_parser
-from runtime.live.options import live_options, wants_live
+from runtime.cli.live_options import live_options, wants_live
+from runtime.cli.run import build_parser
 from vista_edge.errors import ConfigError
 
 

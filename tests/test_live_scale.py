@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from runtime.live.scale import MetricScale, ScaleParams, depth_to_view, range_ratio, stereo_ratio
+from runtime.stream.scale import MetricScale, ScaleParams, depth_to_view, range_ratio, stereo_ratio
 from vista_edge.preprocess import crop_resize
 
 rng = np.random.default_rng(0)

@@ -97,7 +97,7 @@ def test_last_view_closes_the_loop_with_the_first_views(kind: str, keyframes, vo
 
 def test_token_retrieval_on_exported_encoder_tokens(keyframes) -> None:
     """The tiny exported model (synthetic weights) still gives tokens that close the lap."""
-    from runtime.frontend import OnnxFrontend
+    from runtime.onnx.frontend import OnnxFrontend
 
     frontend = OnnxFrontend(TINY_MODEL, providers=["cpu"])
     found = _run(TokenRetrieval(), keyframes, encode=frontend.encode)

@@ -8,9 +8,9 @@ import numpy as np
 from live_helpers import free_udp_port, socket_reader
 from test_live_pose_stream import FRAME_NS, GOOD, LOST, moving
 
-from runtime.live.pose_stream import PoseStream
 from runtime.outputs.link import parse_endpoint
 from runtime.outputs.mavlink import MavlinkConfig, MavlinkOutput
+from runtime.stream.pose_stream import PoseStream
 
 
 def test_relocalisation_increments_reset_counter_on_the_wire():

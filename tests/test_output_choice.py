@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from runtime.output_choice import choose_output, claim_default, next_free_folder, release_default
+from runtime.cli.output_choice import choose_output, claim_default, next_free_folder, release_default
 from vista_edge.config import SlamConfig
 
 

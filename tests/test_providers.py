@@ -1,4 +1,4 @@
-"""runtime.builds and runtime.providers: installed-build check, `--providers` parsing, options table, plan (CPU)."""
+"""runtime.onnx builds and providers: installed-build check, `--providers` parsing, options table, plan (CPU)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from types import SimpleNamespace
 
 import pytest
 
-from runtime.builds import InstallError, check_single_build, installed_builds, is_onnxruntime_build
-from runtime.providers import (
+from runtime.onnx.builds import InstallError, check_single_build, installed_builds, is_onnxruntime_build
+from runtime.onnx.providers import (
     CPU,
     PROVIDERS,
     ProviderChoice,

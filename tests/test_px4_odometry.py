@@ -111,7 +111,7 @@ def tracked_sample(seq: int, *, quality: int = 80, reset_counter: int = 0) -> Po
 
 
 def lost_sample(seq: int) -> PoseSample:
-    """What the pose stream sends while tracking is lost (runtime.live.pose_stream): quality -1, 100 m²."""
+    """What the pose stream sends while tracking is lost (runtime.stream.pose_stream): quality -1, 100 m²."""
     return PoseSample(
         capture_ns=time.monotonic_ns(),
         seq=seq,

@@ -22,10 +22,10 @@ from rosbags.highlevel import AnyReader
 from scipy.spatial.transform import Rotation
 
 from runtime.cli import main
-from runtime.live.frames import BODY_R_CAM_FORWARD
 from runtime.outputs.keyframe_cloud import CLOUD_STEP
 from runtime.outputs.ros_messages import TOPIC_TYPES
 from runtime.sources.rosbag import RosbagSource
+from runtime.stream.frames import BODY_R_CAM_FORWARD
 
 FRAMES = 30
 FLU = np.diag([1.0, -1.0, -1.0])

@@ -32,7 +32,7 @@ from pymavlink import mavutil
 from scene_flights import flight_trajectory
 from sitl_helpers import JSON_PORT_BASE, companion_parameters, free_instance, running_sitl
 
-from runtime.cli_run import build_parser
+from runtime.cli.run import build_parser
 from runtime.live import app
 from vista_edge.evaluation import umeyama
 

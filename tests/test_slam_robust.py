@@ -115,7 +115,7 @@ def test_robust_false_optimises_the_official_cost_and_checks_nothing(monkeypatch
 
 
 def test_summary_json_carries_the_robust_counts() -> None:
-    from runtime.run_summary import run_summary
+    from runtime.keyframes.run_summary import run_summary
 
     slam = _run(WrongPasses(COUNT, {(21, 19)}))
     summary = run_summary(slam, 1.0, False, False, None)

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from runtime.live.frames import invert_rigid
+from runtime.stream.frames import invert_rigid
 from runtime.tracking.alignment import Alignment, AnchorSample, chordal_mean, depth_ratio
 from runtime.tracking.camera import ViewMapping
 from runtime.tracking.initialisation import two_view_start

@@ -10,7 +10,7 @@ import pytest
 from conftest import REPO
 from oracle_frontend import EDGE_TRIM, render_sequence  # also puts the scenes tool on the path
 
-from runtime.live.anchor import KeyframeAnchor
+from runtime.tracking.anchor import KeyframeAnchor
 from runtime.tracking.live_tracker import LiveTracker
 from runtime.tracking.odometry import Odometry
 from vista_edge.evaluation import umeyama

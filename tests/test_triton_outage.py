@@ -22,7 +22,7 @@ from conftest import TINY_MODEL
 from test_triton_server import assert_same, images
 from triton_helpers import ServeProcess, free_tcp_port
 
-from runtime.frontend import OnnxFrontend
+from runtime.onnx.frontend import OnnxFrontend
 from runtime.triton.address import parse_address
 from runtime.triton.client import TritonFrontend
 from runtime.triton.resilient import ResilientFrontend

@@ -17,7 +17,7 @@ from conftest import TINY_MODEL
 from google.protobuf import json_format
 
 from runtime.cli import main
-from runtime.frontend import OnnxFrontend
+from runtime.onnx.frontend import OnnxFrontend
 from runtime.triton import protocol as p
 from runtime.triton.repository import RepositoryOptions, read_pbtxt, write_repository
 from vista_edge.contract import read_manifest

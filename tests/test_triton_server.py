@@ -19,7 +19,7 @@ import pytest
 from conftest import SAMPLE, TINY_MODEL, write_short_tum
 from triton_helpers import ServeProcess, free_tcp_port
 
-from runtime.frontend import OnnxFrontend
+from runtime.onnx.frontend import OnnxFrontend
 from runtime.triton.address import parse_address
 from runtime.triton.client import TritonFrontend
 

@@ -53,7 +53,7 @@ class SlamConfig:
     # data-driven outlier weights in every PGO (vista_edge.posegraph.outliers); false = the official graph
     robust: bool = True
     # official keys of the desktop run, kept so that none is silently dropped: output_dir is the
-    # output folder when -o is not given; the CLI refuses the others in one line each (runtime/run_config.py)
+    # output folder when -o is not given; the CLI refuses the others in one line each (runtime/cli/run_config.py)
     output_dir: str | None = None
     device: str | None = None
     STA_pretrain_path: str | None = None

@@ -1,6 +1,6 @@
 """The frontend protocol: what the SLAM core asks of a two-view network.
 
-The ONNX frontend (`runtime.frontend.OnnxFrontend`) implements it; tests plug in an
+The ONNX frontend (`runtime.onnx.frontend.OnnxFrontend`) implements it; tests plug in an
 oracle. Keeping the protocol here lets the core stay free of onnxruntime and torch.
 """
 

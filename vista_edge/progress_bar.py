@@ -5,7 +5,7 @@ On a terminal it is one stderr line redrawn in place — `[#####-----] 3/6 expor
 meanwhile go through `echo`, which clears the bar, prints and redraws it. Off a terminal (a pipe,
 a log file, journald) it draws nothing, unless asked for (`--progress`): then it writes plain
 lines, one per step and at most about 20 in all, with no carriage return or escape code. The
-recorded run's frame counter is `runtime.progress.ProgressLine`.
+recorded run's frame counter is `runtime.cli.progress.ProgressLine`.
 """
 
 from __future__ import annotations

@@ -35,16 +35,16 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from runtime.live.frames import parse_mounting
+from runtime.cli.live_options import LiveOptions, live_options
+from runtime.keyframes.job import SlamJob
+from runtime.keyframes.process import KeyframeProcess
 from runtime.live.loop import LiveLoop
-from runtime.live.options import LiveOptions, live_options
-from runtime.live.pipeline import SlamJob
-from runtime.live.pose_log import PoseLog
-from runtime.live.scale import MetricScale
 from runtime.live.summary import evaluate_stream, live_summary, stop_reason, write_live_summary
-from runtime.live.worker import KeyframeProcess
 from runtime.outputs.sample import close_all
 from runtime.sources.rosbag import input_error
+from runtime.stream.frames import parse_mounting
+from runtime.stream.pose_log import PoseLog
+from runtime.stream.scale import MetricScale
 from vista_edge.errors import ConfigError, KeyframeProcessError, OutputError
 from vista_edge.phases import announce
 from vista_edge.staging import remove_stale_staging
@@ -65,7 +65,7 @@ def open_live_source(options: LiveOptions, args: argparse.Namespace) -> Any:
         from runtime.sources.v4l2 import CameraRequest, V4L2Source
 
         return V4L2Source(CameraRequest(options.camera, options.width, options.height, options.fps))
-    from runtime.inputs import open_source
+    from runtime.cli.inputs import open_source
     from runtime.sources.realtime import RealtimeSource
 
     return RealtimeSource(open_source(args), speed=options.realtime_speed)
@@ -166,15 +166,16 @@ def make_job(args: argparse.Namespace, frontend_factory: Any, viz: bool = False)
     if getattr(args, "frontend", None) is not None:
         if factory is not None:
             raise ConfigError("--frontend and --frontend-factory both name the network: keep one")
-        from runtime.inputs import chosen_providers
+        from runtime.cli.inputs import provider_choice
         from runtime.triton.resilient import open_remote
 
-        factory = functools.partial(open_remote, args.frontend, args.model, None, chosen_providers())
+        factory = functools.partial(open_remote, args.frontend, args.model, None, provider_choice(args))
     return SlamJob(
         output=Path(args.output),
         model=args.model,
         config=args.config,
         frontend_factory=factory,  # its module is importable there: a spawned child gets our sys.path
+        providers=provider_choice(args),
         viz=viz,
     )
 
@@ -312,9 +313,9 @@ def open_live_ros(args: argparse.Namespace, mounting: Any) -> Any:
     """The `--ros2-bag` sink of a live run (None without it): odometry, tf, clouds, keyframe poses."""
     if not getattr(args, "ros2_bag", None):
         return None
+    from runtime.cli.run_config import run_config
     from runtime.outputs.ros2_bag import QueuedBag, Ros2Bag
     from runtime.outputs.ros_live import LiveRos
-    from runtime.run_config import run_config
 
     return LiveRos(QueuedBag(Ros2Bag(args.ros2_bag)), mounting, run_config(args).point_conf_thres)
 

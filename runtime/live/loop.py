@@ -18,14 +18,14 @@ from typing import Protocol
 
 import numpy as np
 
-from runtime.live.anchor import KeyframeAnchor, TrackResult, transform_pose
-from runtime.live.frames import LocalFrame, Mounting, level_rotation, roll_pitch_from_accel
-from runtime.live.keyframes import MapSnapshot
-from runtime.live.pose_stream import Event, PoseStream
-from runtime.live.scale import MetricScale, range_ratio
+from runtime.keyframes.backend import MapSnapshot
 from runtime.outputs.mavlink import FlightControllerState
 from runtime.outputs.sample import PoseSample, PoseSink
 from runtime.sources.base import Frame
+from runtime.stream.frames import LocalFrame, Mounting, level_rotation, roll_pitch_from_accel
+from runtime.stream.pose_stream import Event, PoseStream
+from runtime.stream.scale import MetricScale, range_ratio
+from runtime.tracking.anchor import KeyframeAnchor, TrackResult, transform_pose
 from runtime.tracking.live_tracker import LiveTracker
 
 RANGE_MAX_AGE_NS = 500_000_000
@@ -33,7 +33,7 @@ URGENT_OVERLAP = 0.8  # the newest keyframe's share of the view below this: ask 
 
 
 class KeyframeSource(Protocol):
-    """The keyframe process as the loop sees it (`runtime.live.worker.KeyframeProcess`)."""
+    """The keyframe process as the loop sees it (`runtime.keyframes.process.KeyframeProcess`)."""
 
     def offer(self, frame: Frame, *, urgent: bool = False) -> None: ...
 
@@ -41,7 +41,7 @@ class KeyframeSource(Protocol):
 
 
 class PoseLog(Protocol):
-    """Where every published sample is written as it goes (`runtime.live.pose_log.PoseLog`)."""
+    """Where every published sample is written as it goes (`runtime.stream.pose_log.PoseLog`)."""
 
     def write(self, sample: PoseSample, source_ns: int) -> None: ...
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.live.frames import LocalFrame, Mounting, invert_rigid
+from runtime.stream.frames import LocalFrame, Mounting, invert_rigid
 from vista_edge.mapping import split_sim3
 
 MAP = "map"

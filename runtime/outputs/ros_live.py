@@ -26,7 +26,6 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from runtime.live.frames import LocalFrame, Mounting, rigid
 from runtime.outputs.keyframe_cloud import keyframe_cloud
 from runtime.outputs.latency import LatencyRecorder
 from runtime.outputs.ros_frames import (
@@ -49,6 +48,7 @@ from runtime.outputs.ros_messages import (
     RosMessages,
 )
 from runtime.outputs.sample import PoseSample
+from runtime.stream.frames import LocalFrame, Mounting, rigid
 
 ANGULAR_VELOCITY_VAR = 1.0  # (rad/s)^2: the stream does not estimate it; large enough not to be trusted
 KNOWN_STAMPS = 4096  # capture -> recording stamps remembered (an anchor's frame is at most seconds old)

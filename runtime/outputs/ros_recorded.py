@@ -8,7 +8,7 @@ optimised pose. At the end, the final map on
 `/vista/map/cloud`: every keyframe's cloud with its final maps and pose, the output folder's
 `pointcloud.ply` thinned the same way. `/tf_static` holds `base_link -> camera_optical_frame`.
 
-A keyframe's covariance is the live stream's model (`runtime.live.pose_stream.pose_covariance`)
+A keyframe's covariance is the live stream's model (`runtime.stream.pose_stream.pose_covariance`)
 applied to its dense pass: every confident pixel an inlier at 1 px, its median depth and mean
 confidence. It ranks keyframes; it is not a calibrated uncertainty.
 """
@@ -20,9 +20,6 @@ from typing import Any
 
 import numpy as np
 
-from runtime.live.anchor import TrackResult
-from runtime.live.frames import Mounting
-from runtime.live.pose_stream import StreamParams, pose_covariance
 from runtime.outputs.keyframe_cloud import keyframe_cloud
 from runtime.outputs.ros_frames import BASE, CAMERA, MAP, ODOM, MapFrame, base_T_camera, recorded_map
 from runtime.outputs.ros_messages import (
@@ -34,6 +31,9 @@ from runtime.outputs.ros_messages import (
     TF_TOPIC,
     RosMessages,
 )
+from runtime.stream.frames import Mounting
+from runtime.stream.pose_stream import StreamParams, pose_covariance
+from runtime.tracking.anchor import TrackResult
 
 ASSUMED_REPROJECTION_PX = 1.0
 

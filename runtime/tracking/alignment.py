@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from runtime.live.frames import invert_rigid
+from runtime.stream.frames import invert_rigid
 
 
 @dataclass(frozen=True)

@@ -25,9 +25,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from runtime.live.anchor import KeyframeAnchor, TrackResult, implausible_intrinsics, transform_pose, valid_mask
-from runtime.live.frames import invert_rigid
+from runtime.stream.frames import invert_rigid
 from runtime.tracking.alignment import Alignment, AnchorSample, depth_ratio
+from runtime.tracking.anchor import KeyframeAnchor, TrackResult, implausible_intrinsics, transform_pose, valid_mask
 from runtime.tracking.camera import ViewMapping
 from runtime.tracking.odometry import Odometry
 from runtime.tracking.odometry_types import FrameRecord, OdometryParams

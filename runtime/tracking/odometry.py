@@ -28,7 +28,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from runtime.live.frames import invert_rigid
+from runtime.stream.frames import invert_rigid
 from runtime.tracking.bundle_adjustment import BundleProblem, bundle_adjust
 from runtime.tracking.initialisation import two_view_start
 from runtime.tracking.local_map import Keyframe, LocalMap

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from runtime.live.frames import invert_rigid
+from runtime.stream.frames import invert_rigid
 from runtime.tracking.bundle_adjustment import BundleParams
 from runtime.tracking.initialisation import InitParams
 from runtime.tracking.pnp import PnpParams

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from runtime.live.frames import invert_rigid
+from runtime.stream.frames import invert_rigid
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from runtime.frontend import OnnxFrontend
+from runtime.onnx.frontend import OnnxFrontend
 
 
 class OnnxGraphs:

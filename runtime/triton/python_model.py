@@ -86,7 +86,7 @@ class BlsGraphs:
 
 
 def vista_edge_graphs(model_dir: str, providers: str) -> Any:
-    from runtime.frontend import OnnxFrontend
+    from runtime.onnx.frontend import OnnxFrontend
     from runtime.triton.onnx_graphs import OnnxGraphs
 
     return OnnxGraphs(OnnxFrontend(model_dir, providers=providers or None))

@@ -145,7 +145,7 @@ def open_remote(address_text: str, model: str | None, threads: int | None = None
         raise ConfigError("--frontend triton:// needs tritonclient: pip install -e '.[triton]'") from None
     local = None
     if model is not None:
-        from runtime.frontend import OnnxFrontend
+        from runtime.onnx.frontend import OnnxFrontend
 
         local = OnnxFrontend(model, providers=providers, threads=threads)
     frontend = ResilientFrontend(remote, local)

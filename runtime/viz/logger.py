@@ -81,7 +81,7 @@ class VizLogger:
         self.conf_thres = conf_thres
         context = multiprocessing.get_context("spawn")
         # a plain queue and pipes, no multiprocessing.Queue: its semaphores would need the resource
-        # tracker, which the live run stops with the keyframe process (runtime.live.worker)
+        # tracker, which the live run stops with the keyframe process (runtime.keyframes.process)
         self._queue: queue.Queue[Any] = queue.Queue(QUEUE_EVENTS)
         child_events, self._events = context.Pipe(duplex=False)
         self._conn, child_conn = context.Pipe()

@@ -10,7 +10,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from runtime.cli_triton_repo import add_batching_arguments, repository_options
+from runtime.cli.triton_repo import add_batching_arguments, repository_options
 
 PROGRAM = "vista-edge serve"
 
@@ -44,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from runtime.providers import parse_choice
+    from runtime.onnx.providers import parse_choice
     from runtime.triton.serve import serve
     from vista_edge.contract import read_manifest
     from vista_edge.stop import stop_signals

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from runtime.live.anchor import KeyframeAnchor
-from runtime.live.scale import ScaleParams, depth_to_view, stereo_ratio
 from runtime.sources.base import Frame
+from runtime.stream.scale import ScaleParams, depth_to_view, stereo_ratio
+from runtime.tracking.anchor import KeyframeAnchor
 
 POSE_WINDOW = 8  # keyframes whose poses every snapshot carries (the tracker keeps fewer)
 MAX_QUEUED_UNITS = 3  # beyond this, the oldest extra neighbour passes give way to new anchors

@@ -21,7 +21,7 @@ kill it either) and SIGXFSZ (a file-size limit fails a write instead of killing 
 stops it with a message; the child's final work (`KeyframeJob.finish`) reports each phase
 (`final-pgo`, `write`) and waits for the parent's go-ahead, so the parent announces the phases
 (`vista_edge.phases`) and a fault harness can stop the run inside each one. Messages are the
-frozen types of `runtime.live.messages`, matched by type. A `Shorten` message
+frozen types of `runtime.keyframes.protocol`, matched by type. A `Shorten` message
 (a second stop signal) skips the final PGO, or abandons it if it is running. The child exits
 by itself within a second if the parent disappears (kill -9). Every wait on it is bounded.
 """
@@ -40,8 +40,8 @@ import traceback
 from collections.abc import Callable, Iterator
 from typing import Any, Protocol
 
-from runtime.live.keyframes import MapSnapshot
-from runtime.live.messages import (
+from runtime.keyframes.backend import MapSnapshot
+from runtime.keyframes.protocol import (
     Failed,
     Finished,
     FrameOffer,
@@ -83,7 +83,7 @@ class FinishControl(Protocol):
 
 
 class KeyframeBackend(Protocol):
-    """The pipeline a job builds (`runtime.live.keyframes.SlamBackend`): what the child's loop calls."""
+    """The pipeline a job builds (`runtime.keyframes.backend.SlamBackend`): what the child's loop calls."""
 
     def wants_frame(self, urgent: bool) -> bool: ...
 

@@ -3,7 +3,7 @@
 Parsing imports nothing heavy. `main` checks the arguments first (the config, providers, the
 cheap input checks: no input, a recording that does not exist, bad live options), then the
 output folder (recorded and live runs: not writable, a file, too little space or an earlier run
-fail before any frame is read; without `-o`, a fresh `out/run`, `out/run2`, …: `runtime.output_choice`);
+fail before any frame is read; without `-o`, a fresh `out/run`, `out/run2`, …: `runtime.cli.output_choice`);
 `run(args)` opens the input (a typo fails before the model loads), then the frontend, runs
 the pipeline with a progress line and writes the output folder. A stop signal (SIGINT, SIGTERM,
 SIGHUP) at any phase ends the frames; the final PGO runs and everything computed is written.
@@ -19,13 +19,14 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from runtime.builds import check_single_build
-from runtime.inputs import check_inputs, choose_providers, open_frontend, open_source, provider_choice
-from runtime.live.options import add_live_arguments, wants_live
-from runtime.output_choice import choose_output, claim_default, release_default
-from runtime.ros_options import add_ros_arguments, check_ros_options
-from runtime.run_config import config_origin, config_yaml, named_vocabulary_warning, refused_keys, run_config
-from runtime.run_summary import run_summary
+from runtime.cli.inputs import check_inputs, open_source, provider_choice
+from runtime.cli.live_options import add_live_arguments, wants_live
+from runtime.cli.output_choice import choose_output, claim_default, release_default
+from runtime.cli.ros_options import add_ros_arguments, check_ros_options
+from runtime.cli.run_config import config_origin, config_yaml, named_vocabulary_warning, refused_keys, run_config
+from runtime.keyframes.frontend import open_frontend
+from runtime.keyframes.run_summary import run_summary
+from runtime.onnx.builds import check_single_build
 from runtime.viz.options import add_viz_argument, remove_earlier_recording, viz_options
 from vista_edge.errors import InputError, OutputError
 from vista_edge.output_folder import prepare_output_folder
@@ -119,7 +120,7 @@ def configure_logging(verbose: bool, quiet: bool = False) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.log_file:
-        from runtime.log_file import start_log_file
+        from runtime.cli.log_file import start_log_file
 
         start_log_file(args.log_file, list(sys.argv[1:] if argv is None else argv))
     configure_logging(args.verbose, args.quiet)
@@ -131,7 +132,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stdout.write(config_yaml(config, output.path, config_origin(args)))
         return 0
     check_single_build()  # two onnxruntime builds in one environment: one line, before anything starts
-    choose_providers(provider_choice(args))  # a typo fails before anything opens; live jobs carry it
+    provider_choice(args)  # a typo fails before anything opens
     if args.frontend is not None:
         from runtime.triton.address import parse_address
 
@@ -173,7 +174,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def run(args: argparse.Namespace, viz: Any = None) -> int:
     """The recorded run; returns 0, or 130 when a SIGINT stopped it."""
-    from runtime.progress import ProgressLine
+    from runtime.cli.progress import ProgressLine
     from runtime.sources.rosbag import input_error
     from runtime.viz.logger import end_viz
     from runtime.viz.recorded import RecordedViz
@@ -237,9 +238,9 @@ def recorded_ros(args: argparse.Namespace, config: Any, stamps_ns: dict[int, int
     """The `--ros2-bag` writer of a recorded run (None without it); the bag is created here."""
     if not getattr(args, "ros2_bag", None):
         return None
-    from runtime.live.frames import parse_mounting
     from runtime.outputs.ros2_bag import Ros2Bag
     from runtime.outputs.ros_recorded import RecordedRos
+    from runtime.stream.frames import parse_mounting
 
     mounting = parse_mounting(args.camera_mount, args.camera_lever_arm)
     return RecordedRos(Ros2Bag(args.ros2_bag), mounting, config.point_conf_thres, stamps_ns)

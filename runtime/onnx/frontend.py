@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from runtime.providers import ProviderChoice, ProviderPlan, as_choice, engine_cache_root
-from runtime.providers import model_digest as _model_digest
-from runtime.sessions import create_session, plan_providers, report_providers
+from runtime.onnx.providers import ProviderChoice, ProviderPlan, as_choice, engine_cache_root
+from runtime.onnx.providers import model_digest as _model_digest
+from runtime.onnx.sessions import create_session, plan_providers, report_providers
 from vista_edge.contract import DECODER, ENCODER, NUM_TOKENS, POINT_HEAD, Manifest, read_manifest
 from vista_edge.errors import InputError
 from vista_edge.frontend import IMAGE_SIZE, EncodedView, PairResult
@@ -37,7 +37,7 @@ class OnnxFrontend:
     `providers` takes `"tensorrt,cuda,cpu"`-style text, a list of ORT names or aliases, or a
     `ProviderChoice`, in order of preference (CPU is always last); None tries TensorRT, CUDA,
     then CPU, whichever this onnxruntime build has. `provider_options` are `PROVIDER.OPTION=VALUE`
-    rows of `runtime.providers.PROVIDERS`; `threads` is `cpu.threads` unless that is given.
+    rows of `runtime.onnx.providers.PROVIDERS`; `threads` is `cpu.threads` unless that is given.
     `check_hashes` re-hashes each graph against the manifest.
     """
 

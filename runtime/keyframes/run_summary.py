@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from runtime.inputs import DEFAULT_MODEL
+from runtime.keyframes.frontend import DEFAULT_MODEL
 
 
 def run_summary(slam: Any, wall: float, interrupted: bool, restarted: bool, model: str | None) -> dict:

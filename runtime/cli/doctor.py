@@ -26,7 +26,7 @@ PROGRAM = "vista-edge doctor"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from runtime.cli_run import add_provider_arguments
+    from runtime.cli.run import add_provider_arguments
 
     parser = argparse.ArgumentParser(
         prog=PROGRAM, description="Show the onnxruntime build, providers and accelerators; time the model on each."
@@ -104,10 +104,11 @@ def time_graph(session: Any, feed: dict[str, Any], repeat: int) -> tuple[list[An
 def run(args: argparse.Namespace) -> int:
     import onnxruntime as ort
 
-    from runtime.builds import installed_builds
-    from runtime.inputs import DEFAULT_MODEL, provider_choice
-    from runtime.providers import BY_ORT_NAME, CPU, ProviderPlan, engine_cache_root, model_digest
-    from runtime.sessions import create_session, plan_providers
+    from runtime.cli.inputs import provider_choice
+    from runtime.keyframes.frontend import DEFAULT_MODEL
+    from runtime.onnx.builds import installed_builds
+    from runtime.onnx.providers import BY_ORT_NAME, CPU, ProviderPlan, engine_cache_root, model_digest
+    from runtime.onnx.sessions import create_session, plan_providers
     from vista_edge.contract import ROLES, read_manifest
     from vista_edge.errors import ConfigError
 

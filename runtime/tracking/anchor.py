@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from runtime.live.frames import rigid
+from runtime.stream.frames import rigid
 from vista_edge.frontend import IMAGE_SIZE
 
 

@@ -19,31 +19,31 @@ PROGRAM = "vista-edge"
 def _dispatch(argv: Sequence[str] | None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if args and args[0] == "eval":
-        from runtime.cli_eval import main as eval_main
+        from runtime.cli.eval import main as eval_main
 
         return eval_main(args[1:])
     if args and args[0] == "vocab":
-        from runtime.cli_vocab import main as vocab_main
+        from runtime.cli.vocab import main as vocab_main
 
         return vocab_main(args[1:])
     if args and args[0] == "bag":
-        from runtime.cli_bag import main as bag_main
+        from runtime.cli.bag import main as bag_main
 
         return bag_main(args[1:])
     if args and args[0] == "doctor":
-        from runtime.cli_doctor import main as doctor_main
+        from runtime.cli.doctor import main as doctor_main
 
         return doctor_main(args[1:])
     if args and args[0] == "serve":
-        from runtime.cli_serve import main as serve_main
+        from runtime.cli.serve import main as serve_main
 
         return serve_main(args[1:])
     if args and args[0] == "triton-repo":
-        from runtime.cli_triton_repo import main as triton_repo_main
+        from runtime.cli.triton_repo import main as triton_repo_main
 
         return triton_repo_main(args[1:])
-    from runtime.cli_run import main as run_main
-    from runtime.cli_values import attach_negative_values
+    from runtime.cli.run import main as run_main
+    from runtime.cli.values import attach_negative_values
 
     return run_main(attach_negative_values(args))
 

@@ -65,7 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from runtime.eval_order import swapped_warning
+    from runtime.cli.eval_order import swapped_warning
     from vista_edge.evaluation import evaluate_ate
     from vista_edge.formats import read_tum
 

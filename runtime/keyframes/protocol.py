@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from runtime.live.keyframes import MapSnapshot
+from runtime.keyframes.backend import MapSnapshot
 from runtime.sources.base import Frame
 
 

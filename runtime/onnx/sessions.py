@@ -1,6 +1,6 @@
 """onnxruntime sessions for an export folder: provider plan, fallback messages, contract checks.
 
-Providers come from `runtime.providers` (the one table of per-provider options), tried in the
+Providers come from `runtime.onnx.providers` (the one table of per-provider options), tried in the
 caller's order with CPU always last, like RapidOCR's provider config. onnxruntime silently drops
 a provider it cannot start (no GPU, no CUDA/TensorRT libraries); we compare what each session
 really uses with what was asked and say, per provider, why it was skipped and how to fix it.
@@ -16,8 +16,8 @@ from typing import Any
 
 import onnxruntime as ort
 
-from runtime.builds import check_single_build
-from runtime.providers import (
+from runtime.onnx.builds import check_single_build
+from runtime.onnx.providers import (
     BY_ORT_NAME,
     CPU,
     ProviderChoice,

@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from runtime.live.anchor import TrackResult
-from runtime.live.frames import quat_wxyz
 from runtime.outputs.sample import QUALITY_LOST, PoseSample
+from runtime.stream.frames import quat_wxyz
+from runtime.tracking.anchor import TrackResult
 from vista_edge.geometry import so3
 
 LOST_POSITION_VAR = 100.0  # m^2: "do not fuse" without breaking consumers that reject NaN

@@ -1,9 +1,9 @@
 """The config a run uses, the official run-level keys, and `--print-config`.
 
 Recorded runs start from the named preset or YAML (`default` when none); live runs from the
-`live` preset with a YAML on top (`runtime.live.pipeline.live_config`). Of the official keys that
+`live` preset with a YAML on top (`runtime.keyframes.job.live_config`). Of the official keys that
 configure the desktop run, `output_dir` is honoured (the output folder when `-o` is not given;
-`-o` wins, and says so when they differ: `runtime.output_choice`); `device`, `STA_pretrain_path`
+`-o` wins, and says so when they differ: `runtime.cli.output_choice`); `device`, `STA_pretrain_path`
 and `random_seed` cannot mean anything here, so each one given is refused in one line naming
 what to use instead.
 """
@@ -28,8 +28,8 @@ REFUSED = {
 
 def run_config(args: argparse.Namespace) -> Any:
     """The `SlamConfig` of this command line (live preset for live runs), `--verbose` applied."""
-    from runtime.live.options import wants_live
-    from runtime.live.pipeline import live_config
+    from runtime.cli.live_options import wants_live
+    from runtime.keyframes.job import live_config
     from vista_edge.config import load_config
 
     config = live_config(args.config) if wants_live(args) else load_config(args.config)
@@ -65,7 +65,7 @@ def refused_keys(config: Any) -> list[str]:
 
 def config_origin(args: argparse.Namespace) -> str:
     """Where the config came from, in words: `preset live + my.yaml`, `preset default`, `my.yaml`."""
-    from runtime.live.options import wants_live
+    from runtime.cli.live_options import wants_live
     from vista_edge.config import PRESETS
 
     name = args.config or ("live" if wants_live(args) else "default")

@@ -11,12 +11,11 @@ from __future__ import annotations
 import importlib
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from runtime.inputs import chosen_providers
-from runtime.live.keyframes import SlamBackend
+from runtime.keyframes.backend import SlamBackend
 from vista_edge.errors import ConfigError
 
 STREAM_PGO_EVERY = 10  # keyframes between the windowed PGOs that keep the anchors' poses optimised
@@ -65,8 +64,7 @@ class SlamJob:
     model: str | None = None
     config: str | None = None
     frontend_factory: str | Callable[[], Any] | None = None
-    # a runtime.providers.ProviderChoice; by default the one this command line chose (--providers)
-    providers: Any = field(default_factory=chosen_providers)
+    providers: Any = None  # a runtime.onnx.providers.ProviderChoice (--providers); None: the default order
     viz: bool = False  # the live view (--viz) is on: snapshots carry a MapDetail
 
     def build(self) -> SlamBackend:
@@ -78,7 +76,7 @@ class SlamJob:
         if self.frontend_factory is not None:
             frontend = resolve_factory(self.frontend_factory)()
         else:
-            from runtime.inputs import open_frontend
+            from runtime.keyframes.frontend import open_frontend
 
             frontend = open_frontend(self.model, threads=keyframe_threads(), providers=self.providers)
         from vista_edge.spill import Spill
@@ -103,7 +101,7 @@ class SlamJob:
         `control` is the keyframe process's `FinishControl`. A write that fails (disk full) is
         returned, not raised: the parent still writes its live files and reports it in one line.
         """
-        from runtime.run_summary import run_summary
+        from runtime.keyframes.run_summary import run_summary
         from vista_edge.errors import OutputError
         from vista_edge.outputs import collect_results, write_output_folder
         from vista_edge.stop import Abandoned

@@ -1,20 +1,17 @@
 """Opening what a run reads: the recorded source the arguments name, and the ONNX frontend.
 
-Shared by the recorded run (`runtime.cli_run`) and the live loop (`runtime.live`), so neither
+Shared by the recorded run (`runtime.cli.run`) and the live loop (`runtime.live`), so neither
 imports the other.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 from typing import Any
 
 from vista_edge.errors import InputError
 
 PROGRAM = "vista-edge"
-DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "models" / "tiny"
 
 
 NO_INPUT = (
@@ -29,9 +26,9 @@ def check_inputs(args: argparse.Namespace) -> None:
     globe, a bad `--camera-mount`) are one line each, so a typo is reported as what it is. Nothing is
     opened or decoded here: the source itself is still opened only once the output folder is known good.
     """
-    from runtime.live.frames import parse_mounting
-    from runtime.live.options import live_options, wants_live
+    from runtime.cli.live_options import live_options, wants_live
     from runtime.sources import recorded
+    from runtime.stream.frames import parse_mounting
 
     if wants_live(args):
         options = live_options(args)
@@ -73,44 +70,6 @@ def open_source(args: argparse.Namespace) -> Any:
 
 def provider_choice(args: argparse.Namespace) -> Any:
     """`--providers` / `--provider-option` as a validated `ProviderChoice` (one-line ConfigError otherwise)."""
-    from runtime.providers import parse_choice
+    from runtime.onnx.providers import parse_choice
 
     return parse_choice(getattr(args, "providers", None), getattr(args, "provider_option", None) or ())
-
-
-_CHOSEN: list[Any] = []
-
-
-def choose_providers(choice: Any) -> None:
-    """Record this command line's provider choice for the jobs it builds (`chosen_providers`)."""
-    _CHOSEN[:] = [choice]
-
-
-def chosen_providers() -> Any:
-    """The choice `choose_providers` recorded in this process, or None (the default order)."""
-    return _CHOSEN[0] if _CHOSEN else None
-
-
-def open_frontend(
-    model: str | None, threads: int | None = None, providers: Any = None, remote: str | None = None
-) -> Any:
-    """The ONNX frontend of `model`, or the bundled tiny model with a warning.
-
-    `providers`: a `runtime.providers.ProviderChoice`, `"tensorrt,cuda,cpu"`-style text or None
-    (the default order); `threads` is `cpu.threads` unless the choice sets it. `remote`
-    (`triton://HOST:PORT`): the network on a Triton server, `model` (if given) its fallback.
-    """
-    if remote is not None:
-        from runtime.triton.resilient import open_remote
-
-        return open_remote(remote, model, threads=threads, providers=providers)
-    from runtime.frontend import OnnxFrontend
-
-    if model is None:
-        print(
-            f"{PROGRAM}: warning: no --model given, using the bundled tiny random model: its poses mean nothing; "
-            "export a real checkpoint with vista-export and pass --model DIR",
-            file=sys.stderr,
-        )
-        model = str(DEFAULT_MODEL)
-    return OnnxFrontend(model, providers=providers, threads=threads)

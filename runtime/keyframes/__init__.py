@@ -1,0 +1,1 @@
+"""Keyframe work: the SLAM pipeline behind the frame loop, its process, protocol and job."""

@@ -1,0 +1,1 @@
+"""The ONNX layer: which onnxruntime build is installed, execution providers, sessions, the frontend."""
