@@ -72,39 +72,38 @@ def flight_sequence(name: str) -> Path:
 
 
 def run_live(sequence: Path, cost: NetworkCost, out: Path, duration: float | None, viz: object = None) -> dict:
+    from runtime.cli.live_config import live_run_config
     from runtime.cli.run import build_parser
     from runtime.live import app
 
     argv = ["--tum", str(sequence), "--realtime", "--udp-json", "127.0.0.1:9", "-q", "-o", str(out)]
     if duration is not None:
         argv += ["--duration", str(duration)]
-    args = build_parser().parse_args(argv)
-    app.run_live(args, frontend_factory=functools.partial(costed_oracle, str(sequence), cost), viz=viz)
+    factory = functools.partial(costed_oracle, str(sequence), cost)
+    app.run_live(live_run_config(build_parser().parse_args(argv), frontend_factory=factory), viz=viz)
     return json.loads((out / "live_summary.json").read_text())
 
 
 class FrameLoopClock:
-    """Sums the time of every `LiveLoop.step` and of the view's per-frame hook (benchmark instrumentation)."""
+    """Sums the time of every `LiveLoop.step`, the view's per-frame event included (benchmark instrumentation)."""
 
     def __init__(self) -> None:
         import time
 
         from runtime.live.loop import LiveLoop
-        from runtime.viz.live import LiveViz
 
         self.seconds, self.frames = 0.0, 0
-        for cls, name in ((LiveLoop, "step"), (LiveViz, "frame")):
-            original = getattr(cls, name)
+        original = LiveLoop.step
 
-            def timed(*a, _original=original, _counts=name == "step", **k):
-                start = time.perf_counter()
-                try:
-                    return _original(*a, **k)
-                finally:
-                    self.seconds += time.perf_counter() - start
-                    self.frames += int(_counts)
+        def timed(*a, **k):
+            start = time.perf_counter()
+            try:
+                return original(*a, **k)
+            finally:
+                self.seconds += time.perf_counter() - start
+                self.frames += 1
 
-            setattr(cls, name, timed)
+        LiveLoop.step = timed
 
     def take(self) -> float:
         """Milliseconds per frame since the last take."""

@@ -95,6 +95,7 @@ def main() -> None:
     parser.add_argument("--settle", type=float, default=5.0, help="minutes after which RSS is the baseline")
     parser.add_argument("--cost-ms", type=float, default=30.0, help="per network call (encoder, decoder, point head)")
     args = parser.parse_args()
+    from runtime.cli.live_config import live_run_config
     from runtime.cli.run import build_parser
     from runtime.live import app
 
@@ -108,9 +109,8 @@ def main() -> None:
         argv += ["--duration", str(args.minutes * 60)]
         sampler = Sampler()
         sampler.start()
-        app.run_live(
-            build_parser().parse_args(argv), frontend_factory=functools.partial(costed_oracle, str(sequence), cost)
-        )
+        factory = functools.partial(costed_oracle, str(sequence), cost)
+        app.run_live(live_run_config(build_parser().parse_args(argv), frontend_factory=factory))
         sampler.stop.set()
         summary = json.loads((out / "live_summary.json").read_text())
         complete = all((out / name).is_file() and (out / name).stat().st_size > 0 for name in OUTPUTS)

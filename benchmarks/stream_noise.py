@@ -74,16 +74,15 @@ class UdpRecorder:
 
 def stream_of(sequence: Path, cost_name: str, out: Path) -> list[dict]:
     """Run the live loop on the flight and return its tracked UDP JSON samples."""
+    from runtime.cli.live_config import live_run_config
     from runtime.cli.run import build_parser
     from runtime.live import app
 
     recorder = UdpRecorder()
     argv = ["--tum", str(sequence), "--realtime", "--udp-json", f"127.0.0.1:{recorder.port}", "-q", "-o", str(out)]
     try:
-        app.run_live(
-            build_parser().parse_args(argv),
-            frontend_factory=functools.partial(costed_oracle, str(sequence), COSTS[cost_name]),
-        )
+        factory = functools.partial(costed_oracle, str(sequence), COSTS[cost_name])
+        app.run_live(live_run_config(build_parser().parse_args(argv), frontend_factory=factory))
     finally:
         records = recorder.close()
     return [r for r in records if r["quality"] >= 0]

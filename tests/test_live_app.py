@@ -21,6 +21,7 @@ from conftest import REPO, TINY_MODEL
 from live_helpers import MavReader, free_udp_port, socket_reader
 from oracle_frontend import OracleAdapter, render_sequence
 
+from runtime.cli.live_config import live_run_config
 from runtime.cli.run import build_parser
 from runtime.keyframes.backend import SlamBackend
 from runtime.keyframes.job import STREAM_PGO_EVERY, live_config
@@ -88,7 +89,8 @@ def test_oracle_run_streams_a_tracked_pose_for_every_frame(tmp_path):
     # a quarter speed: 2 s of the flight at 7.5 Hz, which a loaded machine still keeps up with (no drops)
     argv = ["--tum", str(folder), "--realtime", "--realtime-speed", "0.25", "--duration", "8", "-o", str(tmp_path)]
     argv += ["--mavlink", f"udpout:127.0.0.1:{listener.port}", "--allow-unscaled", "--level-wait", "0", "-q"]
-    assert app.run_live(build_parser().parse_args(argv), frontend_factory=functools.partial(OracleAdapter, folder)) == 0
+    config = live_run_config(build_parser().parse_args(argv), frontend_factory=functools.partial(OracleAdapter, folder))
+    assert app.run_live(config).exit_code == 0
     reader = listener.close()
     summary = json.loads((tmp_path / "live_summary.json").read_text())
     odometry = reader.of_type("ODOMETRY")

@@ -92,7 +92,7 @@ def test_a_still_camera_gets_its_first_anchor_and_is_tracked():
         tracked += int(not result.lost)
     assert anchor_at is not None and anchor_at <= 16
     assert tracked >= 45 - anchor_at - 2
-    assert np.allclose(tracker.last_pose[:3, 3], snapshot_pose(backend), atol=0.05)
+    assert np.allclose(result.world_T_cam[:3, 3], snapshot_pose(backend), atol=0.05)
 
 
 def snapshot_pose(backend: SlamBackend) -> np.ndarray:

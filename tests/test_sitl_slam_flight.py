@@ -32,6 +32,7 @@ from pymavlink import mavutil
 from scene_flights import flight_trajectory
 from sitl_helpers import JSON_PORT_BASE, companion_parameters, free_instance, running_sitl
 
+from runtime.cli.live_config import live_run_config
 from runtime.cli.run import build_parser
 from runtime.live import app
 from vista_edge.evaluation import umeyama
@@ -80,7 +81,7 @@ def test_a_slam_flight_in_lock_step_stays_fused_and_follows_the_truth(tmp_path, 
     instance = free_instance()
     physics = JsonPhysics(JSON_PORT_BASE + 10 * instance, truth)
     camera = PhysicsCamera(physics, sequence, PAD_S)
-    monkeypatch.setattr(app, "open_live_source", lambda options, args: camera)
+    monkeypatch.setattr(app, "open_live_source", lambda config: camera)
     port = free_udp_port()
     out = tmp_path / "out"
     argv = ["--tum", str(sequence), "--realtime", "--scale", "1", "--mavlink", f"udpin:127.0.0.1:{port}"]
@@ -93,10 +94,11 @@ def test_a_slam_flight_in_lock_step_stays_fused_and_follows_the_truth(tmp_path, 
             sitl.configure(flight_parameters())
             sitl.stream(mavutil.mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 10)
             sitl.stream(mavutil.mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT, 5)
-            code = app.run_live(
+            config = live_run_config(
                 build_parser().parse_args(argv),
                 frontend_factory=functools.partial(OracleAdapter, sequence, noise=METRIC_PASSES),
             )
+            code = app.run_live(config).exit_code
             end_s = physics.time_s
             messages = list(sitl.messages)
     finally:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
-
 import pytest
 
 from runtime.triton.address import TritonAddress, is_remote, parse_address
@@ -43,8 +41,11 @@ def test_a_bad_address_is_one_line_naming_the_form(text, message):
 
 
 def test_frontend_and_frontend_factory_together_is_one_line():
-    from runtime.live.app import make_job
+    from runtime.cli.live_config import live_run_config
+    from runtime.cli.run import build_parser
 
-    args = argparse.Namespace(frontend="triton://a:1", frontend_factory="m:f", output="out", model=None, config=None)
+    args = build_parser().parse_args(
+        ["--camera", "/dev/video0", "--frontend", "triton://a:1", "--frontend-factory", "m:f"]
+    )
     with pytest.raises(ConfigError, match="--frontend and --frontend-factory both name the network: keep one"):
-        make_job(args, None)
+        live_run_config(args)

@@ -1,7 +1,7 @@
-"""Opening what a run reads: the recorded source the arguments name, and the ONNX frontend.
+"""What the command line names as input: the recording (a typed `Recording`) and the provider choice.
 
-Shared by the recorded run (`runtime.cli.run`) and the live loop (`runtime.live`), so neither
-imports the other.
+Shared by the recorded run (`runtime.cli.run`) and the live run's configuration
+(`runtime.cli.live_config`): both read the input options the same way.
 """
 
 from __future__ import annotations
@@ -9,14 +9,24 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from runtime.sources.recording import KINDS, Recording, check_recording, open_recording
 from vista_edge.errors import InputError
-
-PROGRAM = "vista-edge"
-
 
 NO_INPUT = (
     "no input given: use --images GLOB, --video FILE, --tum DIR, --euroc DIR or --rosbag PATH (or a camera option)"
 )
+
+
+def recording_of(args: argparse.Namespace) -> Recording | None:
+    """The recording the arguments name, or None (a live camera, or no input at all)."""
+    for kind in KINDS:
+        path = getattr(args, kind, None)
+        if path:
+            if kind == "rosbag":
+                topics = getattr(args, "image_topic", None), getattr(args, "groundtruth_topic", None)
+                return Recording(kind, str(path), *topics)
+            return Recording(kind, str(path))
+    return None
 
 
 def check_inputs(args: argparse.Namespace) -> None:
@@ -27,45 +37,24 @@ def check_inputs(args: argparse.Namespace) -> None:
     opened or decoded here: the source itself is still opened only once the output folder is known good.
     """
     from runtime.cli.live_options import live_options, wants_live
-    from runtime.sources import recorded
     from runtime.stream.frames import parse_mounting
 
     if wants_live(args):
         options = live_options(args)
         parse_mounting(options.mount, options.lever_arm)
-    if args.images:
-        recorded.image_paths(args.images)
-    elif args.video:
-        recorded.video_path(args.video)
-    elif args.tum:
-        recorded.tum_listing(args.tum)
-    elif args.euroc:
-        recorded.euroc_listing(args.euroc)
-    elif getattr(args, "rosbag", None):
-        from runtime.sources.rosbag import bag_path
-
-        bag_path(args.rosbag)
+    recording = recording_of(args)
+    if recording is not None:
+        check_recording(recording)
     elif not wants_live(args):
         raise InputError(NO_INPUT)
 
 
 def open_source(args: argparse.Namespace) -> Any:
     """The recorded FrameSource the arguments name."""
-    from runtime.sources import recorded
-
-    if args.images:
-        return recorded.open_images(args.images)
-    if args.video:
-        return recorded.VideoSource(args.video)
-    if args.tum:
-        return recorded.open_tum(args.tum)
-    if args.euroc:
-        return recorded.open_euroc(args.euroc)
-    if getattr(args, "rosbag", None):
-        from runtime.sources.rosbag import open_rosbag
-
-        return open_rosbag(args.rosbag, args.image_topic, args.groundtruth_topic)
-    raise InputError(NO_INPUT)
+    recording = recording_of(args)
+    if recording is None:
+        raise InputError(NO_INPUT)
+    return open_recording(recording)
 
 
 def provider_choice(args: argparse.Namespace) -> Any:

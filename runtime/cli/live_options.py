@@ -8,11 +8,10 @@ from __future__ import annotations
 
 import argparse
 import math
-from dataclasses import dataclass
 
+from runtime.live.config import LiveOptions
 from vista_edge.errors import ConfigError
 
-OAK = "oak"
 RECORDED_INPUTS = ("images", "video", "tum", "euroc", "rosbag")
 
 
@@ -65,36 +64,6 @@ def wants_live(args: argparse.Namespace) -> bool:
         or getattr(args, "mavlink", None)
         or getattr(args, "udp_json", None)
     )
-
-
-@dataclass(frozen=True)
-class LiveOptions:
-    camera: str | None
-    width: int
-    height: int
-    fps: float
-    realtime_speed: float
-    mavlink: str | None
-    mavlink_messages: str
-    mavlink_sysid: int | None
-    gps_origin: tuple[float, float, float] | None
-    udp_json: str | None
-    mount: str
-    lever_arm: str
-    scale: float | None
-    rangefinder_scale: bool
-    allow_unscaled: bool
-    oak_depth: bool
-    level_wait_s: float
-    duration_s: float | None
-
-    @property
-    def is_oak(self) -> bool:
-        return self.camera == OAK
-
-    @property
-    def has_scale_source(self) -> bool:
-        return self.scale is not None or self.rangefinder_scale or (self.is_oak and self.oak_depth)
 
 
 def _size(text: str) -> tuple[int, int]:

@@ -163,9 +163,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         viewer = start_viz(viz, config.point_conf_thres)  # ports and files open here; None: rerun never imported
         if wants_live(args):
+            from runtime.cli.live_config import live_run_config
             from runtime.live.app import run_live
 
-            return run_live(args, viz=viewer)  # the same deferred stop path: the live loop checks the signals itself
+            # the same deferred stop path: the live loop checks the signals itself
+            return run_live(live_run_config(args), viz=viewer).exit_code
         return run(args, viewer)
     finally:
         claim.release()

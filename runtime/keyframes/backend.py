@@ -46,7 +46,7 @@ class MapSnapshot:
 
 @dataclass(frozen=True)
 class MapDetail:
-    """What only the live view (`--viz`) needs, sent when the job asks for it: the anchor's RGB view
+    """What watchers of the map need beyond tracking (the live view, the ROS 2 bag): the anchor's RGB view
     (224, 224, 3); every keyframe's first-node Sim(3) pose when the pose graph moved them (None
     otherwise); every accepted loop edge when their count rose (None otherwise); seconds per stage."""
 
@@ -61,13 +61,13 @@ class SlamBackend:
 
     The queue of deferred units stays within `max_queued`: past it, the oldest extra neighbour
     passes are shed (loop searches and PGOs never are), so anchors do not wait behind it.
-    With `detail`, every snapshot also carries a `MapDetail` for the live view.
+    Every snapshot carries a `MapDetail` too: a few hundred kB per keyframe on the pipe, much less
+    than the frames coming the other way, and no switch has to cross the spawn for a watcher.
     """
 
-    def __init__(self, slam, max_queued: int = MAX_QUEUED_UNITS, *, detail: bool = False) -> None:
+    def __init__(self, slam, max_queued: int = MAX_QUEUED_UNITS) -> None:
         self.slam = slam
         self.max_queued = max_queued
-        self.detail = detail
         self._generation = 0
         self._loops_sent = 0
 
@@ -129,7 +129,7 @@ class SlamBackend:
         count = self.slam.graph.view_count
         poses = {v: self.slam.first_node_pose(v).copy() for v in range(max(0, count - POSE_WINDOW), count)}
         stats = self.slam.stats()
-        detail = self._detail(anchor, stats, moved) if self.detail else None
+        detail = self._detail(anchor, stats, moved)
         return MapSnapshot(self._generation, anchor, poses, stats.loops_merged, count, ratio, detail)
 
     def _detail(self, anchor: KeyframeAnchor | None, stats, moved: bool) -> MapDetail:

@@ -57,6 +57,29 @@ def resolve_factory(spec: str | Callable[[], Any]) -> Callable[[], Any]:
 
 
 @dataclass(frozen=True)
+class FinishRequest:
+    """What the frame loop tells the keyframe side at the end: the pipeline's `summary.json` needs it."""
+
+    wall_seconds: float
+    interrupted: bool
+    stopped_by: str
+
+
+@dataclass(frozen=True)
+class KeyframeResult:
+    """What the keyframe side reports when it finished (`keyframe_process` in `live_summary.json`)."""
+
+    keyframes: int
+    passes_shed: int
+    passes_against_odometry: int
+    passes_placed_by_odometry: int
+    pgo_runs: int
+    final_pgo_abandoned: bool
+    write_error: str | None
+    loop_retrieval: dict  # which retrieval ran (dbow and its vocabulary, or tokens)
+
+
+@dataclass(frozen=True)
 class SlamJob:
     """Everything the keyframe process needs; picklable (it crosses a spawn)."""
 
@@ -65,7 +88,7 @@ class SlamJob:
     config: str | None = None
     frontend_factory: str | Callable[[], Any] | None = None
     providers: Any = None  # a runtime.onnx.providers.ProviderChoice (--providers); None: the default order
-    viz: bool = False  # the live view (--viz) is on: snapshots carry a MapDetail
+    remote: str | None = None  # triton://HOST:PORT: the network on a server, `model` its fallback
 
     def build(self) -> SlamBackend:
         from vista_edge.pass_check import PassCheck
@@ -78,7 +101,9 @@ class SlamJob:
         else:
             from runtime.keyframes.frontend import open_frontend
 
-            frontend = open_frontend(self.model, threads=keyframe_threads(), providers=self.providers)
+            frontend = open_frontend(
+                self.model, threads=keyframe_threads(), providers=self.providers, remote=self.remote
+            )
         from vista_edge.spill import Spill
         from vista_edge.staging import STAGING_MARK
 
@@ -93,9 +118,9 @@ class SlamJob:
             spill=spill,
             pass_check=PassCheck(),
         )
-        return SlamBackend(slam, detail=self.viz)
+        return SlamBackend(slam)
 
-    def finish(self, backend: SlamBackend, info: dict, control: Any) -> dict:
+    def finish(self, backend: SlamBackend, request: FinishRequest, control: Any) -> KeyframeResult:
         """Full PGO (skipped or abandoned after a second stop request), then the pipeline's output folder.
 
         `control` is the keyframe process's `FinishControl`. A write that fails (disk full) is
@@ -116,10 +141,9 @@ class SlamJob:
             abandoned = True  # the poses from before it; its worker thread is left to the process exit
         control.phase("write")
         stats = slam.stats()
-        summary = run_summary(slam, info["wall_seconds"], info["interrupted"], False, self.model)
-        summary["stopped_by"] = info["live"]["stopped_by"]
+        summary = run_summary(slam, request.wall_seconds, request.interrupted, False, self.model)
+        summary["stopped_by"] = request.stopped_by
         summary["final_pgo_abandoned"] = abandoned
-        summary["live"] = info["live"]
         write_error = None
         try:
             write_output_folder(collect_results(slam, [], summary), self.output)
@@ -128,13 +152,13 @@ class SlamJob:
         finally:
             if slam.spill is not None:
                 slam.spill.close()  # the retired keyframes' files: no longer needed once written
-        return {
-            "keyframes": stats.keyframes,
-            "passes_shed": stats.passes_shed,
-            "passes_against_odometry": slam.pass_check.contradicted if slam.pass_check else 0,
-            "passes_placed_by_odometry": slam.pass_check.replaced if slam.pass_check else 0,
-            "pgo_runs": stats.pgo_runs,
-            "final_pgo_abandoned": abandoned,
-            "write_error": write_error,
-            "loop_retrieval": slam.loop_retrieval,
-        }
+        return KeyframeResult(
+            keyframes=stats.keyframes,
+            passes_shed=stats.passes_shed,
+            passes_against_odometry=slam.pass_check.contradicted if slam.pass_check else 0,
+            passes_placed_by_odometry=slam.pass_check.replaced if slam.pass_check else 0,
+            pgo_runs=stats.pgo_runs,
+            final_pgo_abandoned=abandoned,
+            write_error=write_error,
+            loop_retrieval=slam.loop_retrieval,
+        )

@@ -31,16 +31,14 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
-import pickle
 import signal
-import sys
 import threading
 import time
-import traceback
-from collections.abc import Callable, Iterator
-from typing import Any, Protocol
+from collections.abc import Callable
+from typing import Any
 
 from runtime.keyframes.backend import MapSnapshot
+from runtime.keyframes.child import KeyframeJob, child_main
 from runtime.keyframes.protocol import (
     Failed,
     Finished,
@@ -57,130 +55,12 @@ from runtime.keyframes.protocol import (
     Want,
 )
 from runtime.sources.base import Frame
-from vista_edge.errors import KeyframeProcessError, VistaEdgeError
-from vista_edge.phases import HOLD_MAX_S
-from vista_edge.stop import Abandoned, ignore_stops, stop_signals, stops_blocked
+from vista_edge.errors import KeyframeProcessError
+from vista_edge.stop import stops_blocked
 
-PARENT_CHECK_S = 1.0
-M_MMAP_THRESHOLD = -3  # glibc mallopt parameter
-MMAP_THRESHOLD_BYTES = 128 * 1024
 START_TIMEOUT_S = 300.0  # loading a full-size model on a slow robot
 FINISH_TIMEOUT_S = 600.0  # the final PGO and write of a long flight
-PHASE_WAIT_S = HOLD_MAX_S + 30.0  # the parent may hold a phase for the fault harness
-ABANDON_SIGNAL = signal.SIGUSR1  # the inbox thread interrupts the child's main thread with it
 POLL_S = 0.05
-
-
-class FinishControl(Protocol):
-    """What a job's final work sees of the parent (`_Inbox` in the child)."""
-
-    @property
-    def shortened(self) -> bool: ...
-
-    def phase(self, name: str) -> None: ...
-
-    def abandonable(self) -> contextlib.AbstractContextManager[None]: ...
-
-
-class KeyframeBackend(Protocol):
-    """The pipeline a job builds (`runtime.keyframes.backend.SlamBackend`): what the child's loop calls."""
-
-    def wants_frame(self, urgent: bool) -> bool: ...
-
-    def take_frame(self, frame: Frame) -> MapSnapshot | None: ...
-
-    def run_deferred(self) -> MapSnapshot | None: ...
-
-
-class KeyframeJob(Protocol):
-    """What runs in the child: `build()` the pipeline, `finish(backend, info, control)` at the end.
-
-    `finish` calls `control.phase(name)` at each of its phases and runs what a second stop may
-    cut short inside `control.abandonable()`, which raises `vista_edge.stop.Abandoned` then.
-    """
-
-    def build(self) -> KeyframeBackend: ...
-
-    def finish(self, backend: Any, info: Any, control: FinishControl) -> Any: ...
-
-
-class _Inbox:
-    """The child's view of the pipe: the newest frame, the urgent flag, stop and shorten requests."""
-
-    def __init__(self, conn: Any) -> None:
-        self.conn = conn
-        self.urgent = False
-        self.stop_info: Any = None
-        self.stopping = threading.Event()
-        self.shorten = threading.Event()
-        self._go = threading.Event()
-        self._abandonable = False  # read by the signal handler, in the main thread
-        self._main = threading.main_thread().ident
-        self._frame: Frame | None = None
-        self._arrived = threading.Condition()
-        signal.signal(ABANDON_SIGNAL, self._abandon)
-        threading.Thread(target=self._read, name="keyframe-inbox", daemon=True).start()
-
-    def _read(self) -> None:
-        while True:
-            try:
-                message: ToChild = self.conn.recv()
-            except (EOFError, OSError):
-                os._exit(0)  # the parent is gone: nobody wants the results
-            with self._arrived:
-                match message:
-                    case FrameOffer(frame):
-                        self._frame = frame
-                    case Urgent(value):
-                        self.urgent = value
-                    case Stop(info):
-                        self.stop_info = info
-                        self.stopping.set()
-                        stop_signals().request("stop")  # work that waits (a remote frontend's retries) gives up
-                    case Shorten():
-                        self.shorten.set()
-                        if self._abandonable and self._main is not None:
-                            signal.pthread_kill(self._main, ABANDON_SIGNAL)
-                    case Go():
-                        self._go.set()
-                self._arrived.notify_all()
-
-    def want_frame(self) -> Frame | None:
-        """Ask the parent for its newest frame and wait for it; None when stopping."""
-        self.conn.send(Want())
-        with self._arrived:
-            while self._frame is None and not self.stopping.is_set():
-                self._arrived.wait(0.5)
-            frame, self._frame = self._frame, None
-        return frame
-
-    # -- FinishControl ----------------------------------------------------------------------
-
-    @property
-    def shortened(self) -> bool:
-        return self.shorten.is_set()
-
-    def phase(self, name: str) -> None:
-        """Tell the parent that phase `name` starts and wait for its go-ahead (it may hold there)."""
-        self._go.clear()
-        self.conn.send(Phase(name))
-        self._go.wait(PHASE_WAIT_S)
-
-    @contextlib.contextmanager
-    def abandonable(self) -> Iterator[None]:
-        """A `Shorten` before or inside this block raises `Abandoned` (at once, or at the next bytecode)."""
-        self._abandonable = True
-        try:
-            if self.shorten.is_set():
-                raise Abandoned("shorten")
-            yield
-        finally:
-            self._abandonable = False
-
-    def _abandon(self, _number: int, _frame: Any) -> None:
-        if self._abandonable:  # a late signal, after the block, changes nothing
-            self._abandonable = False
-            raise Abandoned("shorten")
 
 
 def _stop_resource_tracker() -> None:
@@ -192,60 +72,6 @@ def _stop_resource_tracker() -> None:
         resource_tracker._resource_tracker._stop()
 
 
-def _watch_parent(parent: int) -> None:
-    """Exit when the parent dies without a word (SIGKILL): a spawned child is not killed with it."""
-    while True:
-        time.sleep(PARENT_CHECK_S)
-        if os.getppid() != parent:
-            os._exit(0)
-
-
-def _fixed_mmap_threshold() -> None:
-    """Keep glibc returning freed keyframe-sized blocks to the OS (flat memory on long flights).
-
-    glibc raises its mmap threshold after every freed large block, so later frames and maps
-    (~0.2 MB each) come from the heap, whose fragments it never gives back; a fixed threshold
-    keeps them in their own mappings. A no-op where there is no glibc.
-    """
-    try:
-        import ctypes
-
-        ctypes.CDLL("libc.so.6").mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES)
-    except (OSError, AttributeError):
-        pass
-
-
-def _child_main(conn: Any, job: KeyframeJob, parent: int) -> None:
-    ignore_stops()
-    _fixed_mmap_threshold()
-    threading.Thread(target=_watch_parent, args=(parent,), name="keyframe-parent", daemon=True).start()
-    try:
-        backend = job.build()
-        inbox = _Inbox(conn)
-        conn.send(Ready())
-        while not inbox.stopping.is_set():
-            if backend.wants_frame(inbox.urgent):
-                frame = inbox.want_frame()
-                snapshot = None if frame is None else backend.take_frame(frame)
-            else:
-                snapshot = backend.run_deferred()
-            if snapshot is not None:
-                conn.send(Update(snapshot))
-        conn.send(Finished(job.finish(backend, inbox.stop_info, inbox)))
-    except Exception as err:  # handed to the parent, which owns error reporting
-        if not isinstance(err, VistaEdgeError):
-            traceback.print_exc()  # a bug: keep its traceback
-        try:
-            conn.send(Failed(err))
-        except (pickle.PicklingError, TypeError, AttributeError):
-            conn.send(Failed(RuntimeError(f"keyframe process failed: {err!r}")))
-    # An abandoned PGO may still run in its worker thread: nobody needs it, do not wait for it.
-    for stream in (sys.stdout, sys.stderr):
-        with contextlib.suppress(OSError, ValueError):
-            stream.flush()
-    os._exit(0)
-
-
 class KeyframeProcess:
     """The pipeline in a spawned child; see the module docstring."""
 
@@ -253,7 +79,7 @@ class KeyframeProcess:
         context = multiprocessing.get_context("spawn")
         self._conn, child_conn = context.Pipe()
         self._process = context.Process(
-            target=_child_main, args=(child_conn, job, os.getpid()), name="vista-keyframes", daemon=True
+            target=child_main, args=(child_conn, job, os.getpid()), name="vista-keyframes", daemon=True
         )
         from multiprocessing import resource_tracker
 
@@ -398,7 +224,7 @@ class KeyframeProcess:
 
     def stop(
         self,
-        info: Any = None,
+        request: Any = None,
         *,
         on_phase: Callable[[str], None] | None = None,
         shorten_when: Callable[[], bool] | None = None,
@@ -414,7 +240,7 @@ class KeyframeProcess:
             failed = self._error
         if failed is None and self._process.is_alive():
             with contextlib.suppress(BrokenPipeError, OSError):
-                self._send(Stop(info))
+                self._send(Stop(request))
             deadline = time.monotonic() + timeout_s
             while not self._done.is_set() and time.monotonic() < deadline:
                 if shorten_when is not None and shorten_when():

@@ -29,9 +29,9 @@ class Urgent:
 
 @dataclass(frozen=True)
 class Stop:
-    """Finish: the child runs its job's final work with the parent's `info`."""
+    """Finish: the child runs its job's final work with the parent's request (`job.FinishRequest`)."""
 
-    info: Any
+    request: Any
 
 
 @dataclass(frozen=True)

@@ -18,34 +18,33 @@ keyframe process's final-pgo and write phases are announced here when it reaches
 write that fails (disk full) is one error line naming the files, after everything that could
 be written was written.
 
-Python callers: `run_live(options_namespace, frontend_factory=callable)` runs the same loop with
-any `vista_edge.frontend.Frontend`; the callable is pickled to the keyframe process and called
-there.
+Python callers build a `runtime.live.config.LiveRunConfig` (from a command line:
+`runtime.cli.live_config.live_run_config`) and call `run_live(config)`; its `frontend_factory`
+(any `vista_edge.frontend.Frontend` factory) is pickled to the keyframe process and called there.
+Watchers (the live view, the ROS 2 bag) subscribe to the frame loop's `LiveEvents`.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import functools
 import sys
 import threading
 import time
 from collections.abc import Callable
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any
 
-from runtime.cli.live_options import LiveOptions, live_options
-from runtime.keyframes.job import SlamJob
+from runtime.keyframes.job import FinishRequest, SlamJob
 from runtime.keyframes.process import KeyframeProcess
+from runtime.live.config import LiveOptions, LiveRunConfig
+from runtime.live.events import LiveEvents
 from runtime.live.loop import LiveLoop
-from runtime.live.summary import evaluate_stream, live_summary, stop_reason, write_live_summary
+from runtime.live.summary import LiveSummary, LiveSummaryFile, evaluate_stream, frame_loop_counts, stop_reason
 from runtime.outputs.sample import close_all
 from runtime.sources.rosbag import input_error
-from runtime.stream.frames import parse_mounting
 from runtime.stream.pose_log import PoseLog
 from runtime.stream.scale import MetricScale
-from vista_edge.errors import ConfigError, KeyframeProcessError, OutputError
+from vista_edge.errors import KeyframeProcessError, OutputError
 from vista_edge.phases import announce
 from vista_edge.staging import remove_stale_staging
 from vista_edge.stop import StopSignals, stop_signals
@@ -55,8 +54,30 @@ ATTITUDE_POLL_S = 0.05
 STOP_POLL_S = 0.05
 
 
-def open_live_source(options: LiveOptions, args: argparse.Namespace) -> Any:
+@dataclass(frozen=True)
+class LiveResult:
+    """How a live run ended: its exit code (0, or 130 after SIGINT) and what `live_summary.json` holds."""
+
+    exit_code: int
+    summary: LiveSummary
+
+
+def slam_job(config: LiveRunConfig) -> SlamJob:
+    """The keyframe process's job: picklable, it crosses the spawn (its factory's module is importable
+    there: a spawned child gets our sys.path)."""
+    return SlamJob(
+        output=config.output,
+        model=config.model,
+        config=config.pipeline_config,
+        frontend_factory=config.frontend_factory,
+        providers=config.providers,
+        remote=config.remote,
+    )
+
+
+def open_live_source(config: LiveRunConfig) -> Any:
     """The camera, or the recording wrapped in realtime pacing."""
+    options = config.options
     if options.is_oak:
         from runtime.sources.depthai_source import DepthAISource, OakRequest
 
@@ -65,10 +86,10 @@ def open_live_source(options: LiveOptions, args: argparse.Namespace) -> Any:
         from runtime.sources.v4l2 import CameraRequest, V4L2Source
 
         return V4L2Source(CameraRequest(options.camera, options.width, options.height, options.fps))
-    from runtime.cli.inputs import open_source
     from runtime.sources.realtime import RealtimeSource
+    from runtime.sources.recording import open_recording
 
-    return RealtimeSource(open_source(args), speed=options.realtime_speed)
+    return RealtimeSource(open_recording(config.recording), speed=options.realtime_speed)
 
 
 def open_sinks(options: LiveOptions) -> tuple[list[Any], Any]:
@@ -95,6 +116,16 @@ def open_sinks(options: LiveOptions) -> tuple[list[Any], Any]:
     return sinks, mavlink
 
 
+def open_live_ros(config: LiveRunConfig) -> Any:
+    """The `--ros2-bag` sink of a live run (None without it): odometry, tf, clouds, keyframe poses."""
+    if config.ros2_bag is None:
+        return None
+    from runtime.outputs.ros2_bag import QueuedBag, Ros2Bag
+    from runtime.outputs.ros_live import LiveRos
+
+    return LiveRos(QueuedBag(Ros2Bag(config.ros2_bag)), config.mounting, config.point_conf_thres)
+
+
 def wait_for_attitude(mavlink: Any, wait_s: float, stopped: Callable[[], bool]) -> None:
     """Give the flight controller `wait_s` to send ATTITUDE, which levels the start frame."""
     deadline = time.monotonic() + wait_s
@@ -118,29 +149,194 @@ def close_on_stop(source: Any, signals: StopSignals, done: threading.Event) -> t
 
 
 def run_frames(
-    loop: LiveLoop, source: Any, signals: StopSignals, duration_s: float | None, viz: Any = None
+    loop: LiveLoop, source: Any, signals: StopSignals, duration_s: float | None
 ) -> KeyframeProcessError | None:
     """Step every frame until the source ends, `duration_s` passes or a stop is requested.
 
     A keyframe process that dies ends the loop too, returned rather than raised: the poses
-    streamed so far and the summary must still reach the disk. `viz` (a `runtime.viz.live.LiveViz`)
-    gets every frame after its step.
+    streamed so far and the summary must still reach the disk.
     """
     end = None if duration_s is None else time.monotonic() + duration_s
     if signals.requested:
         return None
     for frame in source:
         try:
-            sample = loop.step(frame)
+            loop.step(frame)
         except KeyframeProcessError as died:
             return died
-        if viz is not None:
-            viz.frame(frame, sample, loop)
         if loop.stats.frames == 1:
             announce(PROGRAM, "frames")
         if signals.requested or (end is not None and time.monotonic() >= end):
             return None
     return None
+
+
+class LiveRun:
+    """The stages of one live run: opened in order (`open`), flown (`fly`), closed whatever happened."""
+
+    def __init__(self, config: LiveRunConfig, worker: KeyframeProcess, signals: StopSignals) -> None:
+        self.config = config
+        self.worker = worker
+        self.signals = signals
+        self.events = LiveEvents()
+        self.summary_file = LiveSummaryFile(config.output)
+        self.source: Any = None
+        self.sinks: list[Any] = []
+        self.mavlink: Any = None
+        self.ros: Any = None
+        self.pose_log: PoseLog | None = None
+        self.finished = False
+        self.early_error: str | None = None
+        self._watching = threading.Event()
+
+    def open(self) -> LiveLoop:
+        """Source, sinks and pose log, once the model is loaded; the loop levelled by the FC if it has one."""
+        config, options = self.config, self.config.options
+        self.source = open_live_source(config)
+        self.sinks, mavlink = open_sinks(options)
+        self.mavlink = mavlink
+        self.ros = open_live_ros(config)  # beside the sinks; its target was checked before anything started
+        if self.ros is not None:
+            self.sinks.append(self.ros)
+            self.ros.subscribe(self.events)
+        self.worker.wait_ready(lambda: self.signals.requested)  # the model loads before the camera starts
+        self.pose_log = PoseLog(config.output)
+        # Without a scale source, SLAM units (allowed for non-FC consumers or with --allow-unscaled).
+        fixed = options.scale if options.scale is not None else (None if options.has_scale_source else 1.0)
+        loop = LiveLoop(
+            self.worker,
+            self.sinks,
+            config.mounting,
+            MetricScale(fixed=fixed),
+            fc_state=(lambda: mavlink.state) if mavlink is not None else None,
+            rangefinder_scale=options.rangefinder_scale,
+            pose_log=self.pose_log,
+            events=self.events,
+        )
+        if self.ros is not None:
+            self.ros.follow(lambda: (loop.local_frame, loop.metric.value))  # the odometry's map, once tracking set it
+        if mavlink is not None:
+            wait_for_attitude(mavlink, options.level_wait_s, lambda: self.signals.requested)
+        return loop
+
+    def fly(self, loop: LiveLoop) -> LiveSummary:
+        """The frames until a stop; then the small, precious files first, then the keyframe side's finish."""
+        close_on_stop(self.source, self.signals, self._watching)
+        start = time.perf_counter()
+        died = run_frames(loop, self.source, self.signals, self.config.options.duration_s)
+        wall = time.perf_counter() - start
+        self._watching.set()
+        self.source.close()
+        if self.signals.requested:
+            print(f"{PROGRAM}: {self.signals.first}: stopping, writing what was computed so far", file=sys.stderr)
+        self.pose_log.close()  # the live poses reach the disk before the pipeline's large files
+        if self.ros is not None:
+            self.ros.close()  # so does the ROS 2 bag, complete
+        stopped_by = stop_reason(self.signals.first, self.source, died)
+        summary = LiveSummary(
+            frame_loop_counts(loop, self.source, wall, stopped_by, self.worker.sent),
+            link_summaries(self.sinks),
+            pose_log_error=self.pose_log.error,
+            keyframe_process_error=None if died is None else str(died),
+            ros2_bag=None if self.ros is None else self.ros.report(),
+        )
+        self.early_error = self.summary_file.write(summary)  # kept if the disk is full after the pipeline
+        if died is not None:
+            raise died
+        request = FinishRequest(wall, self.signals.first is not None, summary.loop["stopped_by"])
+        try:
+            summary.keyframes = self.worker.stop(
+                request,
+                on_phase=lambda name: announce(PROGRAM, name),
+                shorten_when=lambda: len(self.signals.received) >= 2,
+            )
+        except KeyframeProcessError as late:  # died in its final PGO or write: the summary says so
+            summary.keyframe_process_error = str(late)
+            self.summary_file.write(summary)
+            raise
+        self.finished = True
+        return summary
+
+    def close(self) -> None:
+        """Whatever happened: the source, the sinks and the pose log closed, the keyframe process ended."""
+        self._watching.set()
+        if self.source is not None:
+            self.source.close()
+        if not self.finished:
+            self.worker.abort()  # an error already propagates: no full PGO, no pipeline files
+        remove_stale_staging(self.config.output)  # what a killed keyframe process left beside the folder
+        close_all(self.sinks)
+        if self.ros is not None and self.ros not in self.sinks:
+            self.ros.close()
+        if self.pose_log is not None:
+            self.pose_log.close()
+
+    def complete(self, summary: LiveSummary) -> str | None:
+        """The final `live_summary.json`, with the links' latencies and the accuracy; its error line."""
+        result = summary.keyframes
+        if result is not None and result.final_pgo_abandoned:
+            print(f"{PROGRAM}: second stop: final PGO abandoned, writing the poses from before it", file=sys.stderr)
+        summary.links = link_summaries(self.sinks)
+        summary.accuracy = evaluate_stream(self.config.recording, self.config.output)
+        error = self.summary_file.write(summary)
+        if error is not None and self.early_error is None:
+            error += " (the one written before the pipeline files is kept)"
+        return error
+
+    def report(self, summary: LiveSummary) -> None:
+        """The closing lines: counts, the measured latency for the EKF's delay, the ROS 2 bag."""
+        counts, keyframes = summary.loop, summary.keyframes.keyframes if summary.keyframes else 0
+        print(
+            f"{PROGRAM}: {counts['tracked']} of {counts['frames']} frames tracked ({counts['lost']} lost), "
+            f"{counts['tracked_pose_rate_hz']:.1f} Hz tracked, {keyframes} keyframes, reset_counter "
+            f"{counts['reset_counter']} -> {self.config.output}/",
+            file=sys.stderr,
+        )
+        print_latency(self.sinks)
+        if self.ros is not None:
+            from runtime.outputs.ros2_bag import bag_line
+
+            print(f"{PROGRAM}: {bag_line(self.config.ros2_bag, self.ros.writer.counts)}", file=sys.stderr)
+
+    def failures(self, summary: LiveSummary, summary_error: str | None) -> None:
+        """Raise what went wrong after the frames: one line naming every file that could not be written."""
+        broken = input_error(self.source)  # a bag that broke off: its frames ended there, everything is written
+        write_error = summary.keyframes.write_error if summary.keyframes else None
+        endings = (pose_log_failure(self.pose_log), write_error, summary_error, getattr(self.source, "failure", None))
+        failures = [text for text in endings if text]
+        if self.ros is not None and self.ros.writer.error:
+            failures.append(self.ros.writer.error)
+        if failures:
+            raise OutputError("; ".join([str(broken)] * (broken is not None) + failures))
+        if broken is not None:
+            raise broken
+
+
+def run_live(config: LiveRunConfig, viz: Any = None) -> LiveResult:
+    """Run the live loop; outputs are always written (SIGTERM / SIGHUP are normal stops).
+
+    `viz`: a started `runtime.viz.logger.VizLogger` (--viz); it subscribes to the loop's events."""
+    signals = stop_signals()
+    # The keyframe process first: it loads the model meanwhile; a missing camera still fails at once (and ends it).
+    run = LiveRun(config, KeyframeProcess(slam_job(config)), signals)
+    if viz is not None:
+        from runtime.viz.live import LiveViz
+
+        LiveViz(viz).subscribe(run.events)
+    announce(PROGRAM, "model")
+    try:
+        summary = run.fly(run.open())
+    finally:
+        run.close()
+    summary_error = run.complete(summary)
+    announce(PROGRAM, "done")
+    run.report(summary)
+    if viz is not None:
+        from runtime.viz.logger import end_viz
+
+        end_viz(viz, lambda: signals.requested)  # a web viewer may stay up until Ctrl-C
+    run.failures(summary, summary_error)
+    return LiveResult(signals.exit_code, summary)
 
 
 def link_label(sink: Any) -> str:
@@ -161,176 +357,8 @@ def print_latency(sinks: list[Any]) -> None:
             )
 
 
-def make_job(args: argparse.Namespace, frontend_factory: Any, viz: bool = False) -> SlamJob:
-    factory = frontend_factory if frontend_factory is not None else getattr(args, "frontend_factory", None)
-    if getattr(args, "frontend", None) is not None:
-        if factory is not None:
-            raise ConfigError("--frontend and --frontend-factory both name the network: keep one")
-        from runtime.cli.inputs import provider_choice
-        from runtime.triton.resilient import open_remote
-
-        factory = functools.partial(open_remote, args.frontend, args.model, None, provider_choice(args))
-    return SlamJob(
-        output=Path(args.output),
-        model=args.model,
-        config=args.config,
-        frontend_factory=factory,  # its module is importable there: a spawned child gets our sys.path
-        providers=provider_choice(args),
-        viz=viz,
-    )
-
-
-def run_live(args: argparse.Namespace, frontend_factory: Callable[[], Any] | str | None = None, viz: Any = None) -> int:
-    """Run the live loop; 0, or 130 after SIGINT (SIGTERM / SIGHUP are normal stops); outputs are always written.
-
-    `viz`: a started `runtime.viz.logger.VizLogger` (--viz), fed off the frame loop."""
-    signals = stop_signals()
-    options = live_options(args)
-    mounting = parse_mounting(options.mount, options.lever_arm)
-    output = Path(args.output)
-    # Start the keyframe process first: it loads the model meanwhile; a missing camera below
-    # still fails at once (and ends it). The view and the ROS output need the snapshots' detail.
-    detail = viz is not None or bool(getattr(args, "ros2_bag", None))
-    worker = KeyframeProcess(make_job(args, frontend_factory, viz=detail))
-    shown = None
-    if viz is not None:
-        from runtime.viz.live import LiveViz
-
-        shown = LiveViz(viz)
-    announce(PROGRAM, "model")
-    source = pose_log = ros = None
-    sinks: list[Any] = []
-    finished = None
-    watching = threading.Event()
-    try:
-        source = open_live_source(options, args)
-        sinks, mavlink = open_sinks(options)
-        ros = open_live_ros(args, mounting)  # beside the sinks; its target was checked before anything started
-        if ros is not None:
-            sinks.append(ros)
-        worker.wait_ready(lambda: signals.requested)  # the model loads before the camera starts
-        pose_log = PoseLog(output)
-        # Without a scale source, SLAM units (allowed for non-FC consumers or with --allow-unscaled).
-        fixed = options.scale if options.scale is not None else (None if options.has_scale_source else 1.0)
-        keyframes = worker if shown is None else shown.watch(worker)
-        loop = LiveLoop(
-            keyframes if ros is None else ros.watch(keyframes),
-            sinks,
-            mounting,
-            MetricScale(fixed=fixed),
-            fc_state=(lambda: mavlink.state) if mavlink is not None else None,
-            rangefinder_scale=options.rangefinder_scale,
-            pose_log=pose_log,
-        )
-        if ros is not None:
-            ros.follow(lambda: (loop.local_frame, loop.metric.value))  # the odometry's map, once tracking set it
-        if mavlink is not None:
-            wait_for_attitude(mavlink, options.level_wait_s, lambda: signals.requested)
-        close_on_stop(source, signals, watching)
-        start = time.perf_counter()
-        died = run_frames(loop, source, signals, options.duration_s, shown)
-        wall = time.perf_counter() - start
-        watching.set()
-        source.close()
-        if signals.requested:
-            print(f"{PROGRAM}: {signals.first}: stopping, writing what was computed so far", file=sys.stderr)
-        pose_log.close()  # the live poses reach the disk before the pipeline's large files
-        if ros is not None:
-            ros.close()  # so does the ROS 2 bag, complete
-        summary = live_summary(loop, source, wall, stop_reason(signals.first, source, died), worker)
-        info = {"wall_seconds": wall, "interrupted": signals.first is not None, "live": dict(summary)}
-        summary.update(keyframe_process=None, final_pgo_abandoned=None, pipeline_write_error=None, loop_retrieval=None)
-        summary["links"] = link_summaries(sinks)
-        summary["pose_log_error"] = pose_log.error
-        summary["accuracy"] = None
-        summary["keyframe_process_error"] = None if died is None else str(died)
-        summary["ros2_bag"] = None if ros is None else ros.report()
-        early_error = try_write_summary(summary, output)  # kept if the disk is full after the pipeline
-        if died is not None:
-            raise died
-        try:
-            finished = worker.stop(
-                info,
-                on_phase=lambda name: announce(PROGRAM, name),
-                shorten_when=lambda: len(signals.received) >= 2,
-            )
-        except KeyframeProcessError as late:  # died in its final PGO or write: the summary says so
-            summary["keyframe_process_error"] = str(late)
-            try_write_summary(summary, output)
-            raise
-    finally:
-        watching.set()
-        if source is not None:
-            source.close()
-        if finished is None:
-            worker.abort()  # an error already propagates: no full PGO, no pipeline files
-        remove_stale_staging(output)  # what a killed keyframe process left beside the folder
-        close_all(sinks)
-        if ros is not None and ros not in sinks:
-            ros.close()
-        if pose_log is not None:
-            pose_log.close()
-    if finished["final_pgo_abandoned"]:
-        print(f"{PROGRAM}: second stop: final PGO abandoned, writing the poses from before it", file=sys.stderr)
-    summary["keyframe_process"] = finished
-    summary["final_pgo_abandoned"] = finished["final_pgo_abandoned"]
-    summary["pipeline_write_error"] = finished["write_error"]
-    summary["loop_retrieval"] = finished["loop_retrieval"]  # dbow (which vocabulary) or tokens
-    summary["links"] = link_summaries(sinks)
-    summary["accuracy"] = evaluate_stream(args, output)
-    summary_error = try_write_summary(summary, output)
-    if summary_error is not None and early_error is None:
-        summary_error += " (the one written before the pipeline files is kept)"
-    announce(PROGRAM, "done")
-    print(
-        f"{PROGRAM}: {summary['tracked']} of {summary['frames']} frames tracked ({summary['lost']} lost), "
-        f"{summary['tracked_pose_rate_hz']:.1f} Hz tracked, {finished['keyframes']} keyframes, reset_counter "
-        f"{summary['reset_counter']} -> {output}/",
-        file=sys.stderr,
-    )
-    print_latency(sinks)
-    if ros is not None:
-        from runtime.outputs.ros2_bag import bag_line
-
-        print(f"{PROGRAM}: {bag_line(Path(args.ros2_bag), ros.writer.counts)}", file=sys.stderr)
-    if viz is not None:
-        from runtime.viz.logger import end_viz
-
-        end_viz(viz, lambda: signals.requested)  # a web viewer may stay up until Ctrl-C
-    broken = input_error(source)  # a bag that broke off: its frames ended there, everything is written
-    endings = (pose_log_failure(pose_log), finished["write_error"], summary_error, getattr(source, "failure", None))
-    failures = [text for text in endings if text]
-    if ros is not None and ros.writer.error:
-        failures.append(ros.writer.error)
-    if failures:
-        raise OutputError("; ".join([str(broken)] * (broken is not None) + failures))
-    if broken is not None:
-        raise broken
-    return signals.exit_code
-
-
-def open_live_ros(args: argparse.Namespace, mounting: Any) -> Any:
-    """The `--ros2-bag` sink of a live run (None without it): odometry, tf, clouds, keyframe poses."""
-    if not getattr(args, "ros2_bag", None):
-        return None
-    from runtime.cli.run_config import run_config
-    from runtime.outputs.ros2_bag import QueuedBag, Ros2Bag
-    from runtime.outputs.ros_live import LiveRos
-
-    return LiveRos(QueuedBag(Ros2Bag(args.ros2_bag)), mounting, run_config(args).point_conf_thres)
-
-
 def link_summaries(sinks: list[Any]) -> dict:
     return {link_label(sink): dataclasses.asdict(sink.latency.summary()) for sink in sinks}
-
-
-def try_write_summary(summary: dict, output: Path) -> str | None:
-    """Write `live_summary.json`; the error text instead of raising (the run still has files to write)."""
-    try:
-        write_live_summary(summary, output)
-    except OutputError as err:
-        return str(err)
-    return None
 
 
 def pose_log_failure(pose_log: PoseLog) -> str | None:

@@ -19,6 +19,7 @@ from typing import Protocol
 import numpy as np
 
 from runtime.keyframes.backend import MapSnapshot
+from runtime.live.events import FrameStepped, LiveEvents
 from runtime.outputs.mavlink import FlightControllerState
 from runtime.outputs.sample import PoseSample, PoseSink
 from runtime.sources.base import Frame
@@ -94,6 +95,7 @@ class LiveLoop:
         rangefinder_scale: bool = False,
         pose_log: PoseLog | None = None,
         tracker: LiveTracker | None = None,
+        events: LiveEvents | None = None,
     ) -> None:
         self.worker = worker
         self.sinks = list(sinks)
@@ -103,6 +105,7 @@ class LiveLoop:
         self.rangefinder_scale = rangefinder_scale
         self.pose_log = pose_log
         self.tracker = tracker or LiveTracker()
+        self.events = events or LiveEvents()
         self.stream = PoseStream()
         self.local_frame: LocalFrame | None = None
         self.stats = LoopStats()
@@ -117,6 +120,7 @@ class LiveLoop:
         events: set[Event] = set()
         for snapshot in snapshots:
             events |= self._apply(snapshot)
+            self.events.snapshot(snapshot)
         track = self.tracker.track(frame.rgb, frame.timestamp_ns)
         reference = None
         after = self.tracker.alignment.world_T_vo
@@ -126,9 +130,14 @@ class LiveLoop:
         # a pass needs overlap: ask early, the next keyframe arrives an anchor's latency later
         urgent = track.lost or self.tracker.overlap() < URGENT_OVERLAP
         self.stats.urgent_frames += int(urgent)
-        self.worker.offer(replace(frame, odometry=self.tracker.odometry_pose()), urgent=urgent)
+        offered = replace(frame, odometry=self.tracker.odometry_pose())
+        self.events.offered(offered)
+        self.worker.offer(offered, urgent=urgent)
         sample = self._publish(frame, track, frozenset(events), reference)
-        self.stats.step.add(time.perf_counter() - start)
+        step_s = time.perf_counter() - start
+        self.stats.step.add(step_s)
+        pose = None if sample.lost else track.world_T_cam
+        self.events.stepped(FrameStepped(frame, sample, pose, step_s, self.stats.keyframes))
         return sample
 
     def _apply(self, snapshot: MapSnapshot) -> set[Event]:

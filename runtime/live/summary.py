@@ -15,17 +15,20 @@ version or the new one, never half of one.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
+import dataclasses
 import os
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from runtime.keyframes.job import KeyframeResult
 from runtime.live.loop import LiveLoop
 from runtime.sources.recorded import bad_frame_summary
+from runtime.sources.recording import Recording, groundtruth_of
 from vista_edge import json_safe
 from vista_edge.errors import OutputError, VistaEdgeError
 from vista_edge.output_folder import describe_os_error
@@ -33,7 +36,7 @@ from vista_edge.output_folder import describe_os_error
 SUMMARY_NAME = "live_summary.json"
 
 
-def live_summary(loop: LiveLoop, source: Any, wall_s: float, stopped_by: str | None, worker: Any) -> dict:
+def frame_loop_counts(loop: LiveLoop, source: Any, wall_s: float, stopped_by: str | None, sent: int) -> dict:
     stats = loop.stats
     return {
         "frames": stats.frames,
@@ -47,7 +50,7 @@ def live_summary(loop: LiveLoop, source: Any, wall_s: float, stopped_by: str | N
         "anchor_latency_ms_p99": stats.anchor_latency.ms(99),
         "tracked_before_metric_scale": stats.unscaled_frames,
         "frames_dropped_by_source": getattr(source, "dropped", 0),
-        "frames_sent_to_keyframe_process": getattr(worker, "sent", 0),
+        "frames_sent_to_keyframe_process": sent,
         "urgent_frames": stats.urgent_frames,
         "anchors_received": stats.anchors_received,
         "anchors_refused_intrinsics": len(loop.tracker.refused),
@@ -96,23 +99,16 @@ def stop_reason(signal_name: str | None, source: Any, died: BaseException | None
     return "end of input"
 
 
-def evaluate_stream(args: argparse.Namespace, output: Path) -> dict | None:
+def evaluate_stream(recording: Recording | None, output: Path) -> dict | None:
     """ATE (m, Sim(3)-aligned) of the tracked stream and the keyframes against the recording's ground truth."""
     from vista_edge.evaluation import evaluate_ate
     from vista_edge.formats.tum import read_tum
 
-    folder = getattr(args, "tum", None)
-    truth = Path(folder) / "groundtruth.txt" if folder else None
-    if getattr(args, "rosbag", None) and getattr(args, "groundtruth_topic", None):
-        from runtime.sources.ros_groundtruth import read_groundtruth
-
-        truth = f"{args.rosbag}:{args.groundtruth_topic}"
-        reader = lambda: read_groundtruth(args.rosbag, args.groundtruth_topic)  # noqa: E731
-    elif truth is None or not truth.is_file():
+    truth = groundtruth_of(recording)
+    if truth is None:
         return None
-    else:
-        reader = lambda: read_tum(truth)  # noqa: E731
-    result: dict[str, Any] = {"groundtruth": str(truth)}
+    label, reader = truth
+    result: dict[str, Any] = {"groundtruth": label}
     try:
         reference = reader()
     except (VistaEdgeError, OSError, ValueError) as err:  # the flight is done: a bad truth costs its ATE only
@@ -125,6 +121,53 @@ def evaluate_stream(args: argparse.Namespace, output: Path) -> dict | None:
         except (VistaEdgeError, OSError, ValueError):
             result[f"{key}_ate_rmse_m"], result[f"{key}_pairs"] = None, 0  # too few poses to align
     return result
+
+
+@dataclass
+class LiveSummary:
+    """`live_summary.json`: the frame loop's counts (`loop`, from `frame_loop_counts`) and what the
+    rest of the run adds as it goes: the links' latencies, the pose log's and the keyframe process's
+    errors, the ROS 2 bag's report, the keyframe side's result and the accuracy."""
+
+    loop: dict
+    links: dict
+    pose_log_error: str | None = None
+    keyframe_process_error: str | None = None
+    ros2_bag: dict | None = None
+    keyframes: KeyframeResult | None = None
+    accuracy: dict | None = None
+
+    def to_json(self) -> dict:
+        result = self.keyframes
+        return {
+            **self.loop,
+            "keyframe_process": None if result is None else dataclasses.asdict(result),
+            "final_pgo_abandoned": None if result is None else result.final_pgo_abandoned,
+            "pipeline_write_error": None if result is None else result.write_error,
+            "loop_retrieval": None if result is None else result.loop_retrieval,
+            "links": self.links,
+            "pose_log_error": self.pose_log_error,
+            "accuracy": self.accuracy,
+            "keyframe_process_error": self.keyframe_process_error,
+            "ros2_bag": self.ros2_bag,
+        }
+
+
+class LiveSummaryFile:
+    """The one writer of `live_summary.json`. Each `write` replaces the file whole; a failed write
+    returns its error line (the run still has files to write) and the last good version stays."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self.written = False
+
+    def write(self, summary: LiveSummary) -> str | None:
+        try:
+            write_live_summary(summary.to_json(), self.folder)
+        except OutputError as err:
+            return str(err)
+        self.written = True
+        return None
 
 
 def plain(value: Any) -> Any:

@@ -4,9 +4,9 @@
 - `submit(sample)` per frame (the `PoseSink` protocol): a tracked frame's `nav_msgs/Odometry`
   (odom -> base_link, covariance and twist from the sample, FRD turned into FLU) and `/tf`
   (map -> odom -> base_link); lost frames are not sent (Odometry cannot mark them).
-- `watch(worker)`: the keyframe process as the loop polls it, with each `MapSnapshot` teed here
-  (as the live view does): every new anchor's point cloud (its first-node pointmap, thinned as
-  the view does) and, whenever the pose graph moved the keyframes, a `PoseArray` of all of them.
+- `subscribe(events)`: each `MapSnapshot` the frame loop folds in (as the live view does): every
+  new anchor's point cloud (its first-node pointmap, thinned as the view does) and, whenever the
+  pose graph moved the keyframes, a `PoseArray` of all of them.
   Frames offered to the keyframe process teach the stamp clock their recording's own time.
 - `follow(frame_of)`: where the stream's map frame is (the loop's `LocalFrame` and metric scale)
   so that clouds and keyframe poses land in the odometry's frame; until it is known they wait.
@@ -21,7 +21,7 @@ from __future__ import annotations
 import time
 from collections import OrderedDict
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -53,6 +53,9 @@ from runtime.stream.frames import LocalFrame, Mounting, rigid
 ANGULAR_VELOCITY_VAR = 1.0  # (rad/s)^2: the stream does not estimate it; large enough not to be trusted
 KNOWN_STAMPS = 4096  # capture -> recording stamps remembered (an anchor's frame is at most seconds old)
 
+if TYPE_CHECKING:  # the frame loop's events: this sink only subscribes to them
+    from runtime.live.events import LiveEvents
+
 
 class StampClock:
     """Host-monotonic capture times -> ROS time: a replayed recording's own stamps, else the wall clock."""
@@ -72,24 +75,6 @@ class StampClock:
         stamp = self._known.get(capture_ns, capture_ns + self.offset_ns)
         self.latest_ns = max(self.latest_ns, stamp)
         return stamp
-
-
-class _Tee:
-    """The keyframe process as the loop sees it, with frames and snapshots also handed to `LiveRos`."""
-
-    def __init__(self, worker: Any, ros: LiveRos) -> None:
-        self.worker = worker
-        self.ros = ros
-
-    def offer(self, frame: Any, *, urgent: bool = False) -> None:
-        self.ros.clock.learn(frame)
-        self.worker.offer(frame, urgent=urgent)
-
-    def poll(self) -> list[Any]:
-        snapshots = self.worker.poll()
-        for snapshot in snapshots:
-            self.ros.snapshot(snapshot)
-        return snapshots
 
 
 def sample_pose(sample: PoseSample) -> np.ndarray:
@@ -116,8 +101,10 @@ class LiveRos:
         self._static_sent = False
         self._closed = False
 
-    def watch(self, worker: Any) -> _Tee:
-        return _Tee(worker, self)
+    def subscribe(self, events: LiveEvents) -> None:
+        """Learn each offered frame's source stamp and take each keyframe snapshot of a live run."""
+        events.on_offered(self.clock.learn)
+        events.on_snapshot(self.snapshot)
 
     def follow(self, frame_of: Callable[[], tuple[LocalFrame | None, float | None]]) -> None:
         self._frame_of = frame_of

@@ -58,14 +58,8 @@ class LiveTracker:
         self.depth_starts = 0  # odometry sessions started from a keyframe's depth
         self.mapping: ViewMapping | None = None
         self.newest: int | None = None
-        self._last_pose: np.ndarray | None = None
         self._pending: list[KeyframeAnchor] = []
         self._last_depth = float("nan")  # median depth of the last tracked frame's points, odometry units
-
-    @property
-    def last_pose(self) -> np.ndarray | None:
-        """world_T_cam of the last tracked frame (None while lost)."""
-        return self._last_pose
 
     def track(self, rgb: np.ndarray, capture_ns: int) -> TrackResult:
         """This frame's camera pose in the SLAM world, or a loss."""
@@ -181,7 +175,6 @@ class LiveTracker:
     ) -> TrackResult:
         keyframe_id = -1 if self.newest is None else self.newest
         pose = None if cam_T_world is None else self.world_T_cam(cam_T_world)
-        self._last_pose = pose
         if pose is None:
             nan = float("nan")
             return TrackResult(keyframe_id, None, tracked, inliers, -1, nan, nan, nan, nan)

@@ -1,41 +1,27 @@
-"""A live run as view events: the keyframe side's snapshots (teed on their way to the loop) and each frame.
+"""A live run as view events: the keyframe side's snapshots and each frame's step.
 
-`watch(worker)` wraps the keyframe process the loop polls: every `MapSnapshot` still goes to the
-loop unchanged, and its anchor (depth, confidence, K, first-node pose, the `MapDetail`'s RGB view),
-the poses a pose-graph merge moved and new loop edges go to the view. `frame(...)` after each
-`LiveLoop.step` adds the frame: the tracker's world pose (None while lost), quality, the frame-loop
-and keyframe-stage milliseconds, counters, and an image at `IMAGE_HZ`. Per-frame events are
-rate-limited to `FRAME_HZ`; everything here is a few attribute reads and a non-blocking put.
+`subscribe(events)` registers with the frame loop's `LiveEvents`. Each `MapSnapshot`'s anchor
+(depth, confidence, K, first-node pose, the `MapDetail`'s RGB view), the poses a pose-graph merge
+moved and new loop edges go to the view; each frame's step adds the frame: the tracker's world
+pose (None while lost), quality, the frame-loop and keyframe-stage milliseconds, counters, and an
+image at `IMAGE_HZ`. Per-frame events are rate-limited to `FRAME_HZ`; everything here is a few
+attribute reads and a non-blocking put.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from runtime.viz.events import FrameView, KeyframeView, LoopEdges, MapPoses
 from runtime.viz.logger import RateLimit, VizLogger
 
+if TYPE_CHECKING:  # the frame loop's events: the view only reads them
+    from runtime.live.events import FrameStepped, LiveEvents
+
 FRAME_HZ = 10.0
 IMAGE_HZ = 2.0
-
-
-class _Tee:
-    """The keyframe process as the loop sees it, with each snapshot also handed to the view."""
-
-    def __init__(self, worker: Any, viz: LiveViz) -> None:
-        self.worker = worker
-        self.viz = viz
-
-    def offer(self, frame: Any, *, urgent: bool = False) -> None:
-        self.worker.offer(frame, urgent=urgent)
-
-    def poll(self) -> list[Any]:
-        snapshots = self.worker.poll()
-        for snapshot in snapshots:
-            self.viz.snapshot(snapshot)
-        return snapshots
 
 
 class LiveViz:
@@ -51,8 +37,10 @@ class LiveViz:
         self._stage_seconds: dict[str, float] = {}
         self._stage_ms: dict[str, float] = {}
 
-    def watch(self, worker: Any) -> _Tee:
-        return _Tee(worker, self)
+    def subscribe(self, events: LiveEvents) -> None:
+        """Watch a live run: each keyframe snapshot and each frame's step."""
+        events.on_snapshot(self.snapshot)
+        events.on_step(self.frame)
 
     def snapshot(self, snapshot: Any) -> None:
         detail = snapshot.detail
@@ -83,18 +71,17 @@ class LiveViz:
             self._stage_ms[f"keyframe_{stage}"] = self._stage_ms.get(f"keyframe_{stage}", 0.0) + 1e3 * spent
         self._stage_seconds = dict(detail.stage_seconds)
 
-    def frame(self, frame: Any, sample: Any, loop: Any) -> None:
-        """After `loop.step(frame)` returned `sample`."""
+    def frame(self, step: FrameStepped) -> None:
+        frame, sample = step.frame, step.sample
         self._frame, self._time_s = frame.seq, frame.timestamp_ns * 1e-9
         if not self._frames.due():
             return
-        stats = loop.stats
-        timings = {"frame_loop": 1e3 * stats.step.values[-1], **self._stage_ms} if stats.step.values else {}
+        timings = {"frame_loop": 1e3 * step.step_s, **self._stage_ms}
         self._stage_ms = {}
         state = {
             "tracked_points": sample.tracked_points,
             "inliers": sample.inliers,
-            "keyframes": stats.keyframes,
+            "keyframes": step.keyframes,
             "reset_counter": sample.reset_counter,
             "viz_dropped": self.logger.dropped,
         }
@@ -102,7 +89,7 @@ class LiveViz:
             FrameView(
                 frame.seq,
                 self._time_s,
-                None if sample.lost else loop.tracker.last_pose,
+                step.world_T_cam,
                 quality=sample.quality,
                 image_rgb=frame.rgb if self._images.due() else None,
                 K=self._K,
