@@ -10,7 +10,7 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from runtime.outputs.sample import PoseSample
+from runtime.stream.sample import PoseSample
 
 
 def make_sample(seq: int, capture_ns: int, *, quality: int = 80, reset_counter: int = 0) -> PoseSample:

@@ -24,7 +24,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from runtime.outputs.link import parse_endpoint
 from runtime.outputs.mavlink import MavlinkConfig, MavlinkOutput
-from runtime.outputs.sample import PoseSample
+from runtime.stream.sample import PoseSample
 
 # The upper-right triangle of a row-major 6x6 matrix holds its diagonal at these indices.
 DIAGONAL = (0, 6, 11, 15, 18, 20)

@@ -11,8 +11,8 @@ from scipy.spatial.transform import Rotation
 from runtime.outputs.ros2_bag import QueuedBag
 from runtime.outputs.ros_frames import MapFrame, base_T_camera, flu_covariance, flu_pose
 from runtime.outputs.ros_live import LiveRos, StampClock
-from runtime.outputs.sample import PoseSample
 from runtime.stream.frames import LocalFrame, parse_mounting, rigid
+from runtime.stream.sample import PoseSample
 
 
 def test_flu_is_frd_turned_about_x() -> None:

@@ -21,7 +21,7 @@ from sitl_helpers import Sitl, readme_ardupilot_parameters, running_sitl
 
 from runtime.outputs.link import parse_endpoint
 from runtime.outputs.mavlink import GpsOrigin, MavlinkConfig, MavlinkOutput
-from runtime.outputs.sample import PoseSample
+from runtime.stream.sample import PoseSample
 
 pytestmark = pytest.mark.slow
 

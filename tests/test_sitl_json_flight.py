@@ -23,7 +23,7 @@ from sitl_helpers import JSON_PORT_BASE, free_instance, readme_ardupilot_paramet
 
 from runtime.outputs.link import parse_endpoint
 from runtime.outputs.mavlink import GpsOrigin, MavlinkConfig, MavlinkOutput
-from runtime.outputs.sample import PoseSample
+from runtime.stream.sample import PoseSample
 
 pytestmark = pytest.mark.slow
 

@@ -3,7 +3,6 @@ rerun import at all when the view is off."""
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import signal
@@ -60,29 +59,27 @@ def test_bad_values_name_the_fix(text: str, fragment: str) -> None:
     assert fragment in str(err.value) and "\n" not in str(err.value)
 
 
-def namespace(tmp_path: Path, *viz: str) -> argparse.Namespace:
-    return argparse.Namespace(viz=list(viz), output=str(tmp_path / "out"), overwrite=False)
+def options_of(tmp_path: Path, config, *viz: str):
+    return viz_options(list(viz), config, tmp_path / "out")
 
 
 def test_official_keys_choose_the_targets(tmp_path: Path) -> None:
     config = load_config("default", {"rerun_save": True, "rerun_vis": True, "rerun_vis_view_max": 3})
-    options = viz_options(namespace(tmp_path), config)
+    options = options_of(tmp_path, config)
     assert options.view_max == 3
     assert options.targets == (VizTarget("save", path=tmp_path / "out" / OFFICIAL_RECORDING), VizTarget("web"))
     url = config.replace(rerun_url="rerun+http://laptop:9876/proxy")
-    assert viz_options(namespace(tmp_path), url).targets[1] == VizTarget(
-        "connect", url="rerun+http://laptop:9876/proxy"
-    )
+    assert options_of(tmp_path, url).targets[1] == VizTarget("connect", url="rerun+http://laptop:9876/proxy")
     # --viz wins over the keys; `off` silences them
-    assert viz_options(namespace(tmp_path, "connect"), config).targets == (VizTarget("connect"),)
-    assert viz_options(namespace(tmp_path, "off"), config).targets == ()
-    assert viz_options(namespace(tmp_path), load_config("live")).targets == ()
+    assert options_of(tmp_path, config, "connect").targets == (VizTarget("connect"),)
+    assert options_of(tmp_path, config, "off").targets == ()
+    assert options_of(tmp_path, load_config("live")).targets == ()
 
 
 def test_a_bad_rerun_url_is_refused(tmp_path: Path) -> None:
     config = load_config("default", {"rerun_vis": True, "rerun_url": "http://laptop"})
     with pytest.raises(ConfigError, match="rerun_url"):
-        viz_options(namespace(tmp_path), config)
+        options_of(tmp_path, config)
 
 
 @pytest.fixture(scope="module")

@@ -26,7 +26,7 @@ PROGRAM = "vista-edge doctor"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from runtime.cli.run import add_provider_arguments
+    from runtime.cli.provider_options import add_provider_arguments
 
     parser = argparse.ArgumentParser(
         prog=PROGRAM, description="Show the onnxruntime build, providers and accelerators; time the model on each."

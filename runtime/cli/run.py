@@ -22,12 +22,13 @@ from typing import Any
 from runtime.cli.inputs import check_inputs, open_source, provider_choice
 from runtime.cli.live_options import add_live_arguments, wants_live
 from runtime.cli.output_choice import choose_output, claim_default, release_default
+from runtime.cli.provider_options import add_provider_arguments
 from runtime.cli.ros_options import add_ros_arguments, check_ros_options
 from runtime.cli.run_config import config_origin, config_yaml, named_vocabulary_warning, refused_keys, run_config
 from runtime.keyframes.frontend import open_frontend
 from runtime.keyframes.run_summary import run_summary
 from runtime.onnx.builds import check_single_build
-from runtime.viz.options import add_viz_argument, remove_earlier_recording, viz_options
+from runtime.viz.options import remove_earlier_recording, viz_options
 from vista_edge.errors import InputError, OutputError
 from vista_edge.output_folder import prepare_output_folder
 from vista_edge.phases import announce
@@ -89,22 +90,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def add_provider_arguments(parser: argparse.ArgumentParser) -> None:
-    """--providers and --provider-option (also used by `vista-edge doctor`)."""
+def add_viz_argument(parser: argparse.ArgumentParser) -> None:
+    """Declare `--viz` on the run parser (recorded and live runs)."""
     parser.add_argument(
-        "--providers",
-        metavar="LIST",
-        default=None,
-        help="execution providers in order of preference, CPU always last: e.g. tensorrt,cuda,cpu or "
-        "openvino:GPU,cpu or cuda:1 (default: tensorrt,cuda,cpu, whichever this onnxruntime build has)",
-    )
-    parser.add_argument(
-        "--provider-option",
+        "--viz",
         action="append",
         default=[],
-        metavar="PROVIDER.OPTION=VALUE",
-        help="repeatable, e.g. tensorrt.fp16=false, tensorrt.workspace_gb=4, cuda.conv_algo=heuristic, "
-        "openvino.precision=FP16, cpu.threads=2, cpu.spinning=false (all of them: README, Providers)",
+        metavar="TARGET",
+        help="live 3D view with Rerun (repeatable): save:FILE.rrd, web (serve the web viewer from here; "
+        "web:HTTP_PORT:GRPC_PORT), connect:HOST:PORT (a running viewer), off (ignore the config's rerun_* keys)",
     )
 
 
@@ -143,11 +137,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if vocabulary is not None:
         log.warning(vocabulary)
     args.output = output.path
-    viz_options(args, config)  # a bad --viz or rerun_* key: one line before anything is created
+    # a bad --viz or rerun_* key: one line before anything is created
+    viz_options(args.viz, config, args.output, overwrite=args.overwrite)
     output = claim_default(output)  # the default folder is made now: never one an earlier or a parallel run took
     args.output = output.path
     try:
-        viz = viz_options(args, config)  # again: a rerun_save recording lies in the folder claimed
+        # again: a rerun_save recording lies in the folder claimed
+        viz = viz_options(args.viz, config, args.output, overwrite=args.overwrite)
         announce(PROGRAM, "start")
         claim = prepare_output_folder(output.path, overwrite=args.overwrite, label=output.label)  # held (locked)
     except BaseException:

@@ -40,9 +40,9 @@ from runtime.live.config import LiveOptions, LiveRunConfig
 from runtime.live.events import LiveEvents
 from runtime.live.loop import LiveLoop
 from runtime.live.summary import LiveSummary, LiveSummaryFile, evaluate_stream, frame_loop_counts, stop_reason
-from runtime.outputs.sample import close_all
 from runtime.sources.rosbag import input_error
 from runtime.stream.pose_log import PoseLog
+from runtime.stream.sample import close_all
 from runtime.stream.scale import MetricScale
 from vista_edge.errors import KeyframeProcessError, OutputError
 from vista_edge.phases import announce

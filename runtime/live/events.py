@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from runtime.keyframes.backend import MapSnapshot
-from runtime.outputs.sample import PoseSample
 from runtime.sources.base import Frame
+from runtime.stream.sample import PoseSample
 
 
 @dataclass(frozen=True)

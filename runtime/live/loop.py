@@ -21,10 +21,10 @@ import numpy as np
 from runtime.keyframes.backend import MapSnapshot
 from runtime.live.events import FrameStepped, LiveEvents
 from runtime.outputs.mavlink import FlightControllerState
-from runtime.outputs.sample import PoseSample, PoseSink
 from runtime.sources.base import Frame
 from runtime.stream.frames import LocalFrame, Mounting, level_rotation, roll_pitch_from_accel
 from runtime.stream.pose_stream import Event, PoseStream
+from runtime.stream.sample import PoseSample, PoseSink
 from runtime.stream.scale import MetricScale, range_ratio
 from runtime.tracking.anchor import KeyframeAnchor, TrackResult, transform_pose
 from runtime.tracking.live_tracker import LiveTracker

@@ -30,7 +30,7 @@ from runtime.outputs.mavlink_messages import (
     timesync_reply,
     vision_messages,
 )
-from runtime.outputs.sample import PoseSample
+from runtime.stream.sample import PoseSample
 
 COMPONENT_VIO = mavlink2.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY  # 197
 MESSAGE_SETS = ("odometry", "vision")

@@ -21,7 +21,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 from scipy.spatial.transform import Rotation
 
-from runtime.outputs.sample import PoseSample, upper_triangle
+from runtime.stream.sample import PoseSample, upper_triangle
 
 
 def odometry_message(mav: mavlink2.MAVLink, sample: PoseSample) -> mavlink2.MAVLink_message:

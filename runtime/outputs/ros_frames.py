@@ -9,7 +9,7 @@
 - `base_link`: the body, FLU. `camera_optical_frame`: the camera (x right, y down, z forward), fixed
   on `base_link` by `--camera-mount` and `--camera-lever-arm` (published once on `/tf_static`).
 
-The flight-controller outputs work in FRD (`runtime.outputs.sample`); FLU is FRD turned by pi
+The flight-controller outputs work in FRD (`runtime.stream.sample`); FLU is FRD turned by pi
 about x, so poses, velocities and covariances convert by the same rotation `FLU_R_FRD`.
 """
 

@@ -47,8 +47,8 @@ from runtime.outputs.ros_messages import (
     TF_TOPIC,
     RosMessages,
 )
-from runtime.outputs.sample import PoseSample
 from runtime.stream.frames import LocalFrame, Mounting, rigid
+from runtime.stream.sample import PoseSample
 
 ANGULAR_VELOCITY_VAR = 1.0  # (rad/s)^2: the stream does not estimate it; large enough not to be trusted
 KNOWN_STAMPS = 4096  # capture -> recording stamps remembered (an anchor's frame is at most seconds old)

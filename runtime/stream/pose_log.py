@@ -19,7 +19,7 @@ import os
 import threading
 from pathlib import Path
 
-from runtime.outputs.sample import PoseSample
+from runtime.stream.sample import PoseSample
 from vista_edge.errors import OutputError
 from vista_edge.output_folder import describe_os_error, os_error_fix
 

@@ -27,8 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from runtime.outputs.sample import QUALITY_LOST, PoseSample
 from runtime.stream.frames import quat_wxyz
+from runtime.stream.sample import QUALITY_LOST, PoseSample
 from runtime.tracking.anchor import TrackResult
 from vista_edge.geometry import so3
 

@@ -10,8 +10,8 @@ to `rerun_url` when it is set and serves the web viewer from the robot otherwise
 
 from __future__ import annotations
 
-import argparse
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -42,18 +42,6 @@ class VizOptions:
 
     targets: tuple[VizTarget, ...]
     view_max: int = 10
-
-
-def add_viz_argument(parser: argparse.ArgumentParser) -> None:
-    """Declare `--viz` on the run parser (recorded and live runs)."""
-    parser.add_argument(
-        "--viz",
-        action="append",
-        default=[],
-        metavar="TARGET",
-        help="live 3D view with Rerun (repeatable): save:FILE.rrd, web (serve the web viewer from here; "
-        "web:HTTP_PORT:GRPC_PORT), connect:HOST:PORT (a running viewer), off (ignore the config's rerun_* keys)",
-    )
 
 
 def parse_target(text: str) -> VizTarget | None:
@@ -89,19 +77,18 @@ def connect_url(address: str, text: str) -> str:
     return f"rerun+http://{host}:{_port(port, text)}/proxy"
 
 
-def viz_options(args: argparse.Namespace, config: Any) -> VizOptions:
+def viz_options(values: Sequence[str], config: Any, output: Path, *, overwrite: bool = False) -> VizOptions:
     """The run's targets: the `--viz` values if any, else the config's `rerun_*` keys; checked, not opened."""
-    values = list(getattr(args, "viz", None) or [])
     if values:
         targets = [target for target in (parse_target(value) for value in values) if target is not None]
     else:
-        targets = config_targets(config, Path(args.output))
+        targets = config_targets(config, Path(output))
     kinds = [target.kind for target in targets]
     if kinds.count("web") > 1:
         raise ConfigError("more than one --viz web: one web viewer per run (give it both ports: web:HTTP:GRPC)")
     for target in targets:
         if target.path is not None:
-            _check_writable(target.path, overwrite=getattr(args, "overwrite", False))
+            _check_writable(target.path, overwrite=overwrite)
     return VizOptions(tuple(dict.fromkeys(targets)), view_max=config.rerun_vis_view_max)
 
 
