@@ -86,20 +86,10 @@ def _rotate_half_as_matmul(graph: onnx.GraphProto) -> None:
     replaced: dict[int, onnx.NodeProto] = {}
     dropped: set[int] = set()
     for node in graph.node:
-        if node.op_type != "Concat" or len(node.input) != 4:
+        match = _rotate_half_pattern(node, producer, values, ranks)
+        if match is None:
             continue
-        parts = [producer.get(name) for name in node.input]
-        if any(p is None for p in parts) or [p.op_type for p in parts] != ["Neg", "Slice", "Neg", "Slice"]:
-            continue
-        slices = [producer.get(parts[0].input[0]), parts[1], producer.get(parts[2].input[0]), parts[3]]
-        if any(s is None or s.op_type != "Slice" for s in slices) or len({s.input[0] for s in slices}) != 1:
-            continue
-        ranges = [_last_axis_slice(s, values, ranks.get(s.input[0], 0)) for s in slices]
-        if any(r is None for r in ranges):
-            continue
-        quarter = ranges[1][1] - ranges[1][0]
-        if ranges != [(quarter, 2 * quarter), (0, quarter), (3 * quarter, 4 * quarter), (2 * quarter, 3 * quarter)]:
-            continue
+        parts, slices, quarter = match
         matrix = f"{ROTATE_HALF_PREFIX}_P{4 * quarter}"  # one shared initializer per head size
         if matrix not in values:
             values[matrix] = _rotate_half_matrix(quarter)
@@ -114,6 +104,28 @@ def _rotate_half_as_matmul(graph: onnx.GraphProto) -> None:
     kept = [node for node in kept if node.op_type != "Constant" or node.output[0] in used]
     del graph.node[:]
     graph.node.extend(kept)
+
+
+def _rotate_half_pattern(
+    node: onnx.NodeProto, producer: dict[str, onnx.NodeProto], values: dict[str, np.ndarray], ranks: dict[str, int]
+) -> tuple[list[onnx.NodeProto], list[onnx.NodeProto], int] | None:
+    """(the Concat's Neg/Slice inputs, the four last-axis Slices, the quarter length) when `node`
+    is RoPE's rotate-half concat(-x[q:2q], x[0:q], -x[3q:4q], x[2q:3q]), else None."""
+    if node.op_type != "Concat" or len(node.input) != 4:
+        return None
+    parts = [producer.get(name) for name in node.input]
+    if any(p is None for p in parts) or [p.op_type for p in parts] != ["Neg", "Slice", "Neg", "Slice"]:
+        return None
+    slices = [producer.get(parts[0].input[0]), parts[1], producer.get(parts[2].input[0]), parts[3]]
+    if any(s is None or s.op_type != "Slice" for s in slices) or len({s.input[0] for s in slices}) != 1:
+        return None
+    ranges = [_last_axis_slice(s, values, ranks.get(s.input[0], 0)) for s in slices]
+    if any(r is None for r in ranges):
+        return None
+    quarter = ranges[1][1] - ranges[1][0]
+    if ranges != [(quarter, 2 * quarter), (0, quarter), (3 * quarter, 4 * quarter), (2 * quarter, 3 * quarter)]:
+        return None
+    return parts, slices, quarter
 
 
 def _ranks(graph: onnx.GraphProto) -> dict[str, int]:

@@ -290,28 +290,40 @@ class MavlinkOutput:
                 self._handle(message)
 
     def _handle(self, message: mavlink2.MAVLink_message) -> None:
-        kind = message.get_type()
         now = time.monotonic_ns()
         if message.get_msgId() in REQUESTED_RATES_HZ:
             self._seen_ns[message.get_msgId()] = now
-        if kind == "HEARTBEAT":
-            if not is_flight_controller(message):
-                return  # ground stations, cameras, gimbals and other companions are not the flight controller
-            system = message.get_srcSystem()
-            if self.config.source_system is None:
-                self._mav.srcSystem = system
-            self._state = replace(self._state, target_system=system, autopilot=message.autopilot, heartbeat_ns=now)
-        elif kind == "ATTITUDE":
-            attitude = Attitude(message.roll, message.pitch, message.yaw, now)
-            self._state = replace(self._state, attitude=attitude)
-        elif kind == "GPS_GLOBAL_ORIGIN":
-            self._state = replace(self._state, origin_echoed=True)
-        elif kind == "DISTANCE_SENSOR":
-            if message.orientation == mavlink2.MAV_SENSOR_ROTATION_PITCH_270 and message.current_distance > 0:
-                in_range = message.min_distance <= message.current_distance <= message.max_distance
-                if in_range:
-                    self._state = replace(self._state, range_down_m=message.current_distance / 100.0, range_ns=now)
-        elif kind == "TIMESYNC" and message.tc1 == 0:
-            # PX4 asks; we answer with our clock (the one time_usec uses) and its own stamp.
+        handler = {
+            "HEARTBEAT": self._on_heartbeat,
+            "ATTITUDE": self._on_attitude,
+            "GPS_GLOBAL_ORIGIN": self._on_gps_global_origin,
+            "DISTANCE_SENSOR": self._on_distance_sensor,
+            "TIMESYNC": self._on_timesync,
+        }.get(message.get_type())
+        if handler is not None:
+            handler(message, now)
+
+    def _on_heartbeat(self, message: mavlink2.MAVLink_message, now: int) -> None:
+        if not is_flight_controller(message):
+            return  # ground stations, cameras, gimbals and other companions are not the flight controller
+        system = message.get_srcSystem()
+        if self.config.source_system is None:
+            self._mav.srcSystem = system
+        self._state = replace(self._state, target_system=system, autopilot=message.autopilot, heartbeat_ns=now)
+
+    def _on_attitude(self, message: mavlink2.MAVLink_message, now: int) -> None:
+        self._state = replace(self._state, attitude=Attitude(message.roll, message.pitch, message.yaw, now))
+
+    def _on_gps_global_origin(self, _message: mavlink2.MAVLink_message, _now: int) -> None:
+        self._state = replace(self._state, origin_echoed=True)
+
+    def _on_distance_sensor(self, message: mavlink2.MAVLink_message, now: int) -> None:
+        if message.orientation != mavlink2.MAV_SENSOR_ROTATION_PITCH_270 or message.current_distance <= 0:
+            return
+        if message.min_distance <= message.current_distance <= message.max_distance:
+            self._state = replace(self._state, range_down_m=message.current_distance / 100.0, range_ns=now)
+
+    def _on_timesync(self, message: mavlink2.MAVLink_message, _now: int) -> None:
+        if message.tc1 == 0:  # PX4 asks; we answer with our clock (the one time_usec uses) and its own stamp
             self._send(timesync_reply(message, time.monotonic_ns()))
             self._state = replace(self._state, timesync_answered=self._state.timesync_answered + 1)

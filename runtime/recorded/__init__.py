@@ -1,0 +1,1 @@
+"""Recorded runs: a recording through the SLAM pipeline, in this process."""
