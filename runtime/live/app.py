@@ -339,14 +339,10 @@ def run_live(config: LiveRunConfig, viz: Any = None) -> LiveResult:
     return LiveResult(signals.exit_code, summary)
 
 
-def link_label(sink: Any) -> str:
-    return getattr(sink, "label", "mavlink" if hasattr(sink, "state") else "udp_json")
-
-
 def print_latency(sinks: list[Any]) -> None:
     for sink in sinks:
         summary = sink.latency.summary()
-        label = link_label(sink)
+        label = sink.label
         print(f"{PROGRAM}: {label}: {summary.describe()}", file=sys.stderr)
         if label == "mavlink" and summary.count:
             delay = round(summary.median_ms)
@@ -358,7 +354,7 @@ def print_latency(sinks: list[Any]) -> None:
 
 
 def link_summaries(sinks: list[Any]) -> dict:
-    return {link_label(sink): dataclasses.asdict(sink.latency.summary()) for sink in sinks}
+    return {sink.label: dataclasses.asdict(sink.latency.summary()) for sink in sinks}
 
 
 def pose_log_failure(pose_log: PoseLog) -> str | None:

@@ -129,6 +129,8 @@ class MavlinkOutput:
 
     `clock` (monotonic seconds) schedules the heartbeat; tests pass a simulated one."""
 
+    label = "mavlink"
+
     def __init__(
         self, config: MavlinkConfig, link: ReopeningLink | None = None, clock: Callable[[], float] = time.monotonic
     ) -> None:

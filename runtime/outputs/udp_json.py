@@ -68,6 +68,8 @@ def pose_record(sample, send_ns: int) -> dict:
 class UdpJsonOutput:
     """Sends each submitted sample as one datagram; unreachable peers are ignored, not raised."""
 
+    label = "udp_json"
+
     def __init__(self, endpoint: Endpoint) -> None:
         try:
             self._target = (socket.gethostbyname(endpoint.host), endpoint.port)

@@ -70,7 +70,10 @@ def upper_triangle(matrix: np.ndarray) -> list[float]:
 
 
 class PoseSink(Protocol):
-    """Anything that streams pose samples; `submit` must never block the frame loop."""
+    """Anything that streams pose samples; `submit` must never block the frame loop. `label` names
+    it in the summary's `links` and the closing lines (`mavlink`, `udp_json`, `ros2_bag`)."""
+
+    label: str
 
     def submit(self, sample: PoseSample) -> None: ...
 
