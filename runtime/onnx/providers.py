@@ -54,8 +54,8 @@ class Provider:
     alias: str
     ort_name: str
     device_option: str | None  # what `alias:DEVICE` sets
-    install: str  # the fix when this onnxruntime build has no such provider
-    cannot_start: str  # the likely cause when the build has it but the session did not take it
+    install: str  # the fix when this onnxruntime build has no such provider (why one in the build did not
+    # start is diagnosed from onnxruntime's own text: runtime.onnx.start_failures)
     options: tuple[Option, ...]
 
     def option(self, name: str) -> Option:
@@ -85,8 +85,8 @@ def _cache(enable_key: str, path_key: str, folder: str) -> Callable[[Any, Contex
 
 
 GPU_INSTALL = (
-    "install the GPU build in place of {build}: pip uninstall -y {build} && pip install -e '.[gpu]' "
-    "(Jetson: JetPack's onnxruntime-gpu wheel, see the README)"
+    "install the GPU build in place of {build}: pip uninstall -y {build} && pip install -e '.[%s]' "
+    "(driver < 580: '.[%s-cu12]'; Jetson: JetPack's onnxruntime-gpu wheel, see the README)"
 )
 
 PROVIDERS: tuple[Provider, ...] = (
@@ -94,9 +94,7 @@ PROVIDERS: tuple[Provider, ...] = (
         "tensorrt",
         "TensorrtExecutionProvider",
         "device",
-        GPU_INSTALL + ", plus TensorRT",
-        "TensorRT could not start (no GPU, or libnvinfer missing or built for another CUDA); "
-        "onnxruntime's own message is above",
+        GPU_INSTALL % ("tensorrt", "tensorrt"),
         (
             Option("device", int, 0, "CUDA device id", _key("device_id")),
             Option("fp16", bool, True, "let TensorRT run layers in fp16", _key("trt_fp16_enable")),
@@ -122,9 +120,7 @@ PROVIDERS: tuple[Provider, ...] = (
         "cuda",
         "CUDAExecutionProvider",
         "device",
-        GPU_INSTALL,
-        "CUDA could not start (no GPU, or the CUDA/cuDNN libraries onnxruntime-gpu needs are missing); "
-        "onnxruntime's own message is above",
+        GPU_INSTALL % ("gpu", "gpu"),
         (
             Option("device", int, 0, "CUDA device id", _key("device_id")),
             Option(
@@ -143,7 +139,6 @@ PROVIDERS: tuple[Provider, ...] = (
         "OpenVINOExecutionProvider",
         "device",
         "install the OpenVINO build in place of {build}: pip uninstall -y {build} && pip install -e '.[openvino]'",
-        "OpenVINO could not start on that device (no driver for the iGPU/NPU?); onnxruntime's own message is above",
         (
             Option("device", str, "CPU", "device type: CPU, GPU, GPU.1, NPU, AUTO:GPU,CPU …", _key("device_type")),
             Option(
@@ -169,7 +164,6 @@ PROVIDERS: tuple[Provider, ...] = (
         "cpu",
         CPU,
         None,
-        "",
         "",
         (
             Option(
@@ -391,11 +385,6 @@ def plan(choice: ProviderChoice, available: Sequence[str], cache_dir: Path, buil
             cache_dirs.append(Path(options[key]))
         providers.append((provider.ort_name, options))
     return ProviderPlan(tuple(providers), session_config, tuple(skipped), tuple(dict.fromkeys(cache_dirs)))
-
-
-def why_not_used(ort_name: str) -> str:
-    provider = BY_ORT_NAME.get(ort_name)
-    return provider.cannot_start if provider is not None else "onnxruntime could not start it"
 
 
 def options_help() -> str:

@@ -1,9 +1,11 @@
 """onnxruntime sessions for an export folder: provider plan, fallback messages, contract checks.
 
 Providers come from `runtime.onnx.providers` (the one table of per-provider options), tried in the
-caller's order with CPU always last, like RapidOCR's provider config. onnxruntime silently drops
-a provider it cannot start (no GPU, no CUDA/TensorRT libraries); we compare what each session
-really uses with what was asked and say, per provider, why it was skipped and how to fix it.
+caller's order with CPU always last, like RapidOCR's provider config. NVIDIA's pip libraries are
+preloaded before the first session (`gpu_libraries.preload`). onnxruntime silently drops a
+provider it cannot start (no GPU, no CUDA/TensorRT libraries) after printing raw log blocks; we
+keep it quiet while sessions open, compare what each session really uses with what was asked,
+and say in one line per provider why it did not start and how to fix it (`start_failures`).
 Corrupt or mismatching graphs raise ModelError instead of onnxruntime tracebacks.
 """
 
@@ -16,17 +18,9 @@ from typing import Any
 
 import onnxruntime as ort
 
+from runtime.onnx import gpu_libraries, start_failures
 from runtime.onnx.builds import check_single_build
-from runtime.onnx.providers import (
-    BY_ORT_NAME,
-    CPU,
-    ProviderChoice,
-    ProviderPlan,
-    as_choice,
-    engine_cache_root,
-    plan,
-    why_not_used,
-)
+from runtime.onnx.providers import CPU, ProviderChoice, ProviderPlan, as_choice, engine_cache_root, plan
 from vista_edge.contract import GraphEntry, TensorSpec, sha256_file
 from vista_edge.errors import ModelError
 
@@ -86,6 +80,7 @@ def session_options(threads: int | None = None, config: Mapping[str, Any] | None
     options = ort.SessionOptions()
     options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    options.log_severity_level = start_failures.ORT_ERROR  # a provider's start-up chatter is diagnosed, not shown
     if threads is not None:
         options.intra_op_num_threads = threads
     for key, value in (config or {}).items():
@@ -117,15 +112,17 @@ def create_session(
         provider_list: list[Any] = [(name, dict(opts)) if opts else name for name, opts in providers.providers]
     else:
         options, provider_list = session_options(threads), list(providers)
+    names = [p if isinstance(p, str) else p[0] for p in provider_list]
+    gpu_libraries.preload()
     try:
-        session = ort.InferenceSession(str(path), sess_options=options, providers=provider_list)
+        with start_failures.quiet(names):
+            session = ort.InferenceSession(str(path), sess_options=options, providers=provider_list)
     except Exception as err:  # onnxruntime raises its own untyped Fail/InvalidProtobuf errors
         if provider_list in ([CPU], []):
             raise ModelError(f"onnxruntime cannot load {path} ({_first_line(err)}); re-run vista-export") from None
         # a provider that fails to start raises on some builds instead of falling back: CPU tells which it was
-        LOG.warning(
-            "%s: onnxruntime could not open it with %s (%s); trying cpu", path.name, provider_list, _first_line(err)
-        )
+        start_failures.record(names, str(err))
+        LOG.info("%s: onnxruntime could not open it with %s (%s); trying cpu", path.name, names, _first_line(err))
         return create_session(
             folder,
             entry,
@@ -146,24 +143,23 @@ def _cpu_only(result: ProviderPlan) -> ProviderPlan:
     return ProviderPlan(((CPU, {}),), result.session_config)
 
 
-def _alias(ort_name: str) -> str:
-    return BY_ORT_NAME[ort_name].alias if ort_name in BY_ORT_NAME else ort_name
-
-
 def report_providers(result: ProviderPlan, used: Mapping[str, Sequence[str]]) -> list[str]:
     """Log which provider runs each graph (`used`: graph -> session.get_providers()) and why any was skipped.
 
     Returns the warning lines (also logged). A provider that is in the build but that a session
-    did not take failed to start: onnxruntime has printed its own reason just before.
+    did not take failed to start: one line per provider names the cause and the fix.
     """
     warnings = [f"{skipped.alias} skipped: {skipped.reason}" for skipped in result.skipped]
+    build = None
     for name in result.names:
         missing = [graph for graph, providers in used.items() if name not in providers]
         if missing:
-            warnings.append(f"{_alias(name)} skipped for {', '.join(missing)}: {why_not_used(name)}")
+            build = build or (check_single_build() or ("onnxruntime",))[0]
+            why = start_failures.cause(name, build)
+            warnings.append(f"{why.alias} skipped for {', '.join(missing)}: {why.problem}: {why.fix}")
     for line in warnings:
         LOG.warning("%s", line)
-    firsts = {graph: _alias(providers[0]) if providers else "?" for graph, providers in used.items()}
+    firsts = {graph: start_failures.alias_of(providers[0]) if providers else "?" for graph, providers in used.items()}
     if len(set(firsts.values())) == 1:
         LOG.info("providers: %s run on %s", ", ".join(firsts), next(iter(firsts.values())))
     else:
