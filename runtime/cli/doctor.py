@@ -1,22 +1,28 @@
-"""`vista-edge doctor [--model DIR]`: what will run on this robot, and how fast.
+"""`vista-edge doctor [--model DIR] [--json]`: what will run on this robot, and how fast.
 
 Lists the installed onnxruntime build(s) and this build's execution providers, the GPUs / NPUs
 the system shows, the providers the model would use (with `--providers`, the same choice a run
-takes) and why any is skipped; then runs each graph on each usable provider (with CPU behind it,
-as a run does) against the CPU provider: max relative error and median time. Short by design
-(one warm-up, `--repeat` timed runs): it is also the first thing to run on a new GPU machine.
-Exit 0 when everything asked for is usable, 1 when a problem line was printed.
+takes); then opens each graph on each provider, with onnxruntime's own logging silenced, and gives
+every provider that cannot start one line with the cause and the fix (`runtime.onnx.start_failures`).
+The providers that start are timed interleaved, run by run in turn (`runtime.onnx.provider_timing`),
+against the CPU provider: median ms, max relative error, and the load average before and after.
+Short by design (one warm-up, `--repeat` timed runs): the first thing to run on a new GPU machine.
+
+Exit 0 when every provider asked for runs; 1 when one cannot start, is not in the build, or two
+builds are installed (the `problem:` lines); 2 for bad input. `--json` prints the same as one object.
 """
 
 from __future__ import annotations
 
 import argparse
 import glob
+import json
+import os
 import shutil
 import subprocess
 import sys
-import time
 from collections.abc import Sequence
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--model", metavar="DIR", default=None, help="export folder (default: the bundled tiny model)")
     add_provider_arguments(parser)
     parser.add_argument("--repeat", type=int, default=5, help="timed runs per graph and provider (default 5)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object (for scripts and fleet checks)")
     add_version_argument(parser, lambda: runtime_lines("vista-edge"))
     return parser
 
@@ -58,112 +65,120 @@ def accelerators() -> list[str]:
     return seen
 
 
-def _relative_error(value: Any, reference: Any) -> float:
-    import numpy as np
+def installation(report: dict[str, Any]) -> list[str]:
+    """The build, its providers and the accelerators into `report`; problems found."""
+    import onnxruntime as ort
 
-    scale = float(np.abs(reference).max())
-    return float(np.abs(np.asarray(value, np.float64) - reference).max() / (scale if scale > 0 else 1.0))
+    from runtime.onnx.builds import installed_builds
+
+    builds = installed_builds()
+    report["onnxruntime"] = ort.__version__
+    report["builds"] = [{"name": name, "version": version} for name, version in builds]
+    report["providers_in_build"] = ort.get_available_providers()
+    report["accelerators"] = accelerators()
+    if len(builds) > 1:
+        return ["more than one onnxruntime build is installed: keep exactly one (README, Set up)"]
+    return []
 
 
-def sample_feeds(sessions: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    """One input per graph: a textured view, its tokens, and the decoder's hidden states (CPU provider)."""
-    import numpy as np
+def open_sessions(model: Path, manifest: Any, plan: Any) -> tuple[dict[str, dict[str, Any]], list[str]]:
+    """Every graph on every provider of the plan (CPU behind each, as a run has); the ones that started."""
+    from runtime.onnx.providers import CPU, ProviderPlan
+    from runtime.onnx.sessions import create_session
+    from runtime.onnx.start_failures import alias_of
+    from vista_edge.contract import ROLES
 
-    from vista_edge.contract import DECODER, ENCODER, POINT_HEAD
-    from vista_edge.preprocess import normalize
+    started: dict[str, dict[str, Any]] = {}
+    failed = []
+    for name, options in plan.providers:
+        fallback = ((CPU, {}),) if name != CPU else ()
+        single = ProviderPlan(((name, options), *fallback), plan.session_config)
+        sessions = {role: create_session(model, manifest.graphs[role], single) for role in ROLES}
+        if all(session.get_providers()[0] == name for session in sessions.values()):
+            started[alias_of(name)] = sessions
+        else:
+            failed.append(name)
+    return started, failed
 
-    y, x = np.mgrid[0:224, 0:224].astype(np.float64)
-    views = [
-        np.stack([np.sin(x / (9 + s)) * np.cos(y / 13), np.cos((x + y) / (17 - s)), np.sin(np.hypot(x, y) / 11)], -1)
-        for s in (0, 3)
-    ]
-    images = [normalize(np.round((v * 0.4 + 0.5) * 255).astype(np.uint8)) for v in views]
-    tokens = [sessions[ENCODER].run(None, {"image": image})[0] for image in images]
-    decoded = sessions[DECODER].run(None, {"tokens_i": tokens[0], "tokens_j": tokens[1]})
-    names = [output.name for output in sessions[DECODER].get_outputs()]
-    return {
-        ENCODER: {"image": images[0]},
-        DECODER: {"tokens_i": tokens[0], "tokens_j": tokens[1]},
-        POINT_HEAD: {"tokens": tokens[0], "hidden": decoded[names.index("hidden_ij")]},
+
+def diagnose(model: Path, choice: Any, repeat: int, report: dict[str, Any]) -> list[str]:
+    """The plan, the causes of providers that cannot start, and the interleaved timings, into `report`."""
+    from runtime.onnx.builds import check_single_build
+    from runtime.onnx.provider_timing import sample_feeds, timings
+    from runtime.onnx.providers import engine_cache_root, model_digest
+    from runtime.onnx.sessions import plan_providers
+    from runtime.onnx.start_failures import cause
+    from vista_edge.contract import read_manifest
+
+    manifest = read_manifest(model)
+    cache = engine_cache_root() / model_digest(entry.sha256 for entry in manifest.graphs.values())
+    plan = plan_providers(choice, cache)
+    report["model"] = {
+        "path": str(model),
+        "precision": manifest.precision,
+        "widths": [manifest.enc_dim, manifest.dec_dim],
     }
+    report["would_use"] = plan.describe().split(", ")
+    report["engine_cache"] = str(cache) if plan.cache_dirs else None
+    problems = [f"{skipped.alias} skipped: {skipped.reason}" for skipped in plan.skipped]
+    started, failed = open_sessions(model, manifest, plan)
+    build = (check_single_build() or ("onnxruntime",))[0]
+    causes = [cause(name, build) for name in failed]
+    report["cannot_start"] = [asdict(found) for found in causes]
+    problems += [found.line() for found in causes]
+    feeds = sample_feeds(started["cpu"])
+    report["load_average_before"] = round(os.getloadavg()[0], 2)
+    report["timings"] = [asdict(row) for row in timings(started, feeds, repeat)]
+    report["load_average_after"] = round(os.getloadavg()[0], 2)
+    report["repeat"] = repeat
+    return problems
 
 
-def time_graph(session: Any, feed: dict[str, Any], repeat: int) -> tuple[list[Any], float]:
-    """Outputs of one warm-up run (which also builds TensorRT engines) and the median ms of `repeat` more."""
-    import numpy as np
-
-    outputs = session.run(None, feed)
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        session.run(None, feed)
-        times.append(1000.0 * (time.perf_counter() - start))
-    return outputs, float(np.median(times))
+def print_report(report: dict[str, Any]) -> None:
+    builds = ", ".join(f"{b['name']} {b['version']}" for b in report["builds"]) or "none found by package metadata"
+    print(f"onnxruntime {report['onnxruntime']} imported; installed builds: {builds}")
+    print(f"providers in this build: {', '.join(report['providers_in_build'])}")
+    seen = report["accelerators"]
+    print(f"accelerators seen: {'; '.join(seen) if seen else 'none (CPU only)'}")
+    if "model" not in report:
+        return
+    model = report["model"]
+    widths = "encoder {} / decoder {} wide".format(*model["widths"])
+    print(f"model: {model['path']} ({model['precision']}, {widths})")
+    cache = f"; engine cache {report['engine_cache']}" if report["engine_cache"] else ""
+    print(f"would use, in order: {', '.join(report['would_use'])}{cache}")
+    print(
+        f"\ntimed interleaved, median of {report['repeat']}; load average {report['load_average_before']:.2f} "
+        f"before, {report['load_average_after']:.2f} after"
+    )
+    print(f"{'provider':<10}{'graph':<12}{'runs on':<10}{'median ms':>10}{'max error vs cpu':>18}")
+    for row in report["timings"]:
+        error = "reference" if row["max_error"] is None else f"{row['max_error']:.2e}"
+        print(f"{row['provider']:<10}{row['graph']:<12}{row['runs_on']:<10}{row['median_ms']:>10.1f}{error:>18}")
 
 
 def run(args: argparse.Namespace) -> int:
-    import onnxruntime as ort
-
     from runtime.cli.inputs import provider_choice
     from runtime.keyframes.frontend import DEFAULT_MODEL
-    from runtime.onnx.builds import installed_builds
-    from runtime.onnx.providers import BY_ORT_NAME, CPU, ProviderPlan, engine_cache_root, model_digest
-    from runtime.onnx.sessions import create_session, plan_providers
-    from vista_edge.contract import ROLES, read_manifest
     from vista_edge.errors import ConfigError
 
     if args.repeat < 1:
         raise ConfigError(f"--repeat {args.repeat}: give at least 1")
     choice = provider_choice(args)
-    problems = []
-    builds = installed_builds()
-    listed = ", ".join(f"{name} {version}" for name, version in builds) or "none found by package metadata"
-    print(f"onnxruntime {ort.__version__} imported; installed builds: {listed}")
-    if len(builds) > 1:
-        problems.append("more than one onnxruntime build is installed: keep exactly one (README, Set up)")
-    print(f"providers in this build: {', '.join(ort.get_available_providers())}")
-    seen = accelerators()
-    print(f"accelerators seen: {'; '.join(seen) if seen else 'none (CPU only)'}")
-
-    model = Path(args.model) if args.model else DEFAULT_MODEL
-    manifest = read_manifest(model)
-    digest = model_digest(entry.sha256 for entry in manifest.graphs.values())
-    cache = engine_cache_root() / digest
-    plan = plan_providers(choice, cache) if len(builds) <= 1 else None
-    if plan is None:
-        return _finish(problems)
-    print(f"model: {model} ({manifest.precision}, encoder {manifest.enc_dim} / decoder {manifest.dec_dim} wide)")
-    print(f"would use, in order: {plan.describe()}" + (f"; engine cache {cache}" if plan.cache_dirs else ""))
-    for skipped in plan.skipped:
-        problems.append(f"{skipped.alias} skipped: {skipped.reason}")
-    reference_plan = ProviderPlan(((CPU, {}),), plan.session_config)
-    reference = {role: create_session(model, manifest.graphs[role], reference_plan) for role in ROLES}
-    feeds = sample_feeds(reference)
-    print(f"\n{'provider':<10}{'graph':<12}{'runs on':<10}{'median ms':>10}{'max error vs cpu':>18}")
-    for name, options in plan.providers:
-        alias = BY_ORT_NAME[name].alias if name in BY_ORT_NAME else name
-        single = ProviderPlan(((name, options),) + (((CPU, {}),) if name != CPU else ()), plan.session_config)
-        for role in ROLES:
-            session = reference[role] if name == CPU else create_session(model, manifest.graphs[role], single)
-            used = session.get_providers()[0]
-            outputs, ms = time_graph(session, feeds[role], args.repeat)
-            if name == CPU:
-                error = "reference"
-            else:
-                reference_outputs = reference[role].run(None, feeds[role])
-                error = f"{max(_relative_error(o, r) for o, r in zip(outputs, reference_outputs, strict=True)):.2e}"
-            runs_on = BY_ORT_NAME[used].alias if used in BY_ORT_NAME else used
-            if used != name:
-                problems.append(f"{alias} could not start for {role}: it ran on {runs_on}")
-            print(f"{alias:<10}{role:<12}{runs_on:<10}{ms:>10.1f}{error:>18}")
-    return _finish(problems)
-
-
-def _finish(problems: list[str]) -> int:
-    for line in problems:
-        print(f"problem: {line}")
+    report: dict[str, Any] = {}
+    problems = installation(report)
     if not problems:
-        print("ok: every provider asked for runs")
+        problems += diagnose(Path(args.model) if args.model else DEFAULT_MODEL, choice, args.repeat, report)
+    report["problems"] = problems
+    report["ok"] = not problems
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print_report(report)
+        for line in problems:
+            print(f"problem: {line}")
+        if not problems:
+            print("ok: every provider asked for runs")
     return 1 if problems else 0
 
 
