@@ -64,7 +64,7 @@ def test_doctor_names_a_missing_provider(capsys) -> None:
         == 1
     )
     out = capsys.readouterr().out
-    assert "problem: tensorrt skipped: not in this onnxruntime build" in out and "'.[gpu]'" in out
+    assert "problem: tensorrt skipped: not in this onnxruntime build" in out and "'.[tensorrt]'" in out
 
 
 @pytest.mark.parametrize(

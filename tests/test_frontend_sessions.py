@@ -13,7 +13,7 @@ import pytest
 from conftest import TINY_MODEL
 
 from runtime.onnx.frontend import OnnxFrontend
-from runtime.onnx.providers import ProviderPlan, engine_cache_root, why_not_used
+from runtime.onnx.providers import ProviderPlan, engine_cache_root
 from runtime.onnx.sessions import CPU, plan_providers, report_providers, resolve_providers
 from vista_edge.contract import MANIFEST_NAME, sha256_file
 from vista_edge.errors import ConfigError, InputError, ModelError
@@ -125,8 +125,11 @@ def test_a_provider_that_does_not_start_is_named(caplog: pytest.LogCaptureFixtur
     plan = ProviderPlan((("CUDAExecutionProvider", {}), (CPU, {})), {})
     with caplog.at_level(logging.INFO, logger="vista_edge.providers"):
         warnings = report_providers(plan, {"encoder": [CPU], "decoder": ["CUDAExecutionProvider", CPU]})
-    assert warnings == [f"cuda skipped for encoder: {why_not_used('CUDAExecutionProvider')}"]
-    assert "CUDA could not start" in warnings[0]
+    # this CPU build has no CUDA provider library: the cause says so, with the fix, on one line
+    assert warnings == [
+        "cuda skipped for encoder: libonnxruntime_providers_cuda.so missing: onnxruntime is not the GPU build: "
+        "pip install -e '.[gpu]'"
+    ]
     assert "providers: encoder on cpu, decoder on cuda" in caplog.text
 
 
@@ -170,10 +173,6 @@ def test_a_provider_that_raises_at_start_falls_back_to_cpu(monkeypatch: pytest.M
     with caplog.at_level(logging.WARNING, logger="vista_edge.providers"):
         frontend = OnnxFrontend(TINY_MODEL, providers="cuda,cpu")
     assert frontend.used_providers["decoder"] == [CPU]
-    assert (
-        "decoder.onnx: onnxruntime could not open it with" in caplog.text
-        and "libonnxruntime_providers_cuda" in caplog.text
-    )
-    assert frontend.provider_warnings == [
-        f"cuda skipped for encoder, decoder, point_head: {why_not_used('CUDAExecutionProvider')}"
-    ]
+    assert "decoder.onnx: onnxruntime could not open it" not in caplog.text  # its raw text is the cause's input only
+    assert len(frontend.provider_warnings) == 1
+    assert frontend.provider_warnings[0].startswith("cuda skipped for encoder, decoder, point_head: ")

@@ -62,6 +62,6 @@ def check_single_build(distributions: Iterable[Any] | None = None) -> tuple[str,
     if distributions is None and importlib.util.find_spec("onnxruntime") is not None:
         return None  # built from source or installed without metadata: nothing to compare
     raise InstallError(
-        "no onnxruntime is installed: pip install -e '.[cpu]' (or '.[gpu]' for CUDA/TensorRT, '.[openvino]' for "
-        "Intel; on a Jetson JetPack's onnxruntime-gpu wheel first, see the README)"
+        "no onnxruntime is installed: pip install -e '.[cpu]' (or '.[gpu]' for NVIDIA, '.[gpu-cu12]' with a driver "
+        "older than 580, '.[openvino]' for Intel; on a Jetson JetPack's onnxruntime-gpu wheel, see the README)"
     )
