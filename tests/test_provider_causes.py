@@ -34,12 +34,24 @@ def text(name: str) -> str:
         ("ort132_cuda", "cuda", NO_DRIVER_13, "CUDA 13 runtime missing (libcublasLt.so.13)", "pip install -e '.[gpu]'"),
         ("ort132_cuda_preloaded", "cuda", NO_DRIVER_13, "no NVIDIA driver (libcuda.so.1 not found)", "driver >= 580"),
         ("ort132_tensorrt", "tensorrt", NO_DRIVER_13, "CUDA 13 runtime missing (libcublas.so.13)", "'.[gpu]'"),
-        ("ort132_tensorrt_preloaded", "tensorrt", NO_DRIVER_13, "TensorRT 10 missing (libnvinfer.so.10)", "'.[tensorrt]'"),
+        (
+            "ort132_tensorrt_preloaded",
+            "tensorrt",
+            NO_DRIVER_13,
+            "TensorRT 10 missing (libnvinfer.so.10)",
+            "'.[tensorrt]'",
+        ),
         ("ort126_cuda", "cuda", NO_DRIVER_12, "CUDA 12 runtime missing (libcublasLt.so.12)", "'.[gpu-cu12]'"),
         ("ort126_cuda_preloaded", "cuda", NO_DRIVER_12, "no NVIDIA driver (libcuda.so.1 not found)", "driver >= 525"),
         ("ort126_tensorrt", "tensorrt", NO_DRIVER_12, "CUDA 12 runtime missing (libcublas.so.12)", "'.[gpu-cu12]'"),
         ("ort126_tensorrt_preloaded", "tensorrt", NO_DRIVER_12, "TensorRT 10 missing", "'.[tensorrt-cu12]'"),
-        ("ort132_preload_without_pip_libraries", "cuda", NO_DRIVER_13, "CUDA 13 runtime missing (libcublasLt", "'.[gpu]'"),
+        (
+            "ort132_preload_without_pip_libraries",
+            "cuda",
+            NO_DRIVER_13,
+            "CUDA 13 runtime missing (libcublasLt",
+            "'.[gpu]'",
+        ),
         (
             "issue_cuda13_build_on_older_driver",
             "cuda",
@@ -78,9 +90,14 @@ def test_a_driver_older_than_cuda_12_asks_for_a_driver_update() -> None:
 
 def test_an_unknown_text_still_gives_one_line_with_its_first_line() -> None:
     cause = diagnose("cuda", "\n  some new failure\nsecond line", DRIVER_13_0)
-    assert cause.line() == "cuda: onnxruntime could not start it (some new failure): vista-edge doctor --providers cuda,cpu"
+    assert (
+        cause.line()
+        == "cuda: onnxruntime could not start it (some new failure): vista-edge doctor --providers cuda,cpu"
+    )
     openvino = diagnose("openvino", "Cannot load library 'libopenvino_intel_npu_plugin.so'", DRIVER_13_0)
-    assert openvino.problem.startswith("onnxruntime could not start it on that device") and "openvino:NPU" in openvino.fix
+    assert (
+        openvino.problem.startswith("onnxruntime could not start it on that device") and "openvino:NPU" in openvino.fix
+    )
 
 
 def test_a_cpu_build_is_told_it_is_not_the_gpu_build() -> None:
@@ -94,7 +111,11 @@ def test_ep_error_blocks_are_kept_and_everything_else_passes_on() -> None:
     printed = text("ort132_tensorrt_preloaded").split("\n", 1)[1]
     stdout = printed[: printed.index("[1;31m") - 1] if "[1;31m" in printed else printed
     blocks, rest = start_failures.ep_error_blocks("before\n" + stdout + "after\n")
-    assert len(blocks) == 1 and blocks[0].startswith("EP Error ") and "Falling back to ['CPUExecutionProvider']" in blocks[0]
+    assert (
+        len(blocks) == 1
+        and blocks[0].startswith("EP Error ")
+        and "Falling back to ['CPUExecutionProvider']" in blocks[0]
+    )
     assert rest == "before\nafter\n"
 
 

@@ -14,6 +14,7 @@ import contextlib
 import io
 import re
 import sys
+import warnings
 from collections.abc import Iterator, Sequence
 
 from runtime.onnx import gpu_libraries
@@ -49,7 +50,8 @@ def quiet(providers: Sequence[str]) -> Iterator[None]:
     printed = io.StringIO()
     ort.set_default_logger_severity(ORT_FATAL)
     try:
-        with contextlib.redirect_stdout(printed):
+        with contextlib.redirect_stdout(printed), warnings.catch_warnings():
+            warnings.filterwarnings("ignore", "Specified provider", UserWarning)  # checked by our own plan
             yield
     finally:
         ort.set_default_logger_severity(ORT_ERROR)
