@@ -4,6 +4,7 @@
     .venv/bin/python benchmarks/frontend.py --tiny          # smoke run on the tiny config
     .venv/bin/python benchmarks/frontend.py --keep /tmp/vbench             # keep the exports (fp32/, int8/)
     /tmp/ov/bin/python benchmarks/frontend.py --from /tmp/vbench           # no torch: e.g. an onnxruntime-openvino venv
+    /tmp/ov/bin/python benchmarks/frontend.py --from /tmp/vbench --rounds 2  # two interleaved measurements in a row
 
 With OpenVINOExecutionProvider in the onnxruntime build (`pip install -e '.[openvino]'`), the
 OpenVINO EP (device CPU, options from `runtime.onnx.providers`) is timed beside the default CPU provider,
@@ -17,8 +18,10 @@ view) over --repeat runs after two warm-ups, engines interleaved run by run so t
 other processes hits all of them alike, all on the same thread count; onnxruntime sessions
 use the runtime's own options (`runtime.onnx.sessions.session_options`). Prints best and median ms
 (on a shared machine the best is the least disturbed estimate of each engine's cost; targets
-are judged on it), ratios against torch eager, the load average before and after, and the issue's
-targets (onnxruntime fp32 <= 0.77x torch, int8 <= 0.25x torch with encoder-token cosine >= 0.999).
+are judged on it), ratios against torch eager, the 1-minute load average sampled at every timed
+round of each graph (`os.getloadavg`: a ratio measured at load 5 on 2 cores is not one measured at
+load 1), and the issue's targets (onnxruntime fp32 <= 0.77x torch, int8 <= 0.25x torch with
+encoder-token cosine >= 0.999).
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
+from runtime.onnx import gpu_libraries
 from runtime.onnx.providers import parse_choice, plan
 from runtime.onnx.sessions import session_options
 from vista_edge.contract import DECODER, ENCODER, POINT_HEAD
@@ -89,6 +93,7 @@ def provider_engines(root: Path, threads: int, feeds: dict) -> dict[str, dict[st
     OpenVINO runs both exports; CUDA and TensorRT (fp32 and fp16 builds) run the fp32 export.
     """
     available = ort.get_available_providers()
+    gpu_libraries.preload()  # NVIDIA's pip libraries, as a run loads them
     engines = {}
     for precision in ("fp32", "int8"):
         engines[f"onnxruntime {precision}"] = onnx_runners(root / precision, threads, feeds)
@@ -126,6 +131,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tiny", action="store_true", help="use the tiny config instead of the full-size network")
     parser.add_argument("--repeat", type=int, default=7)
+    parser.add_argument("--rounds", type=int, default=1, help="interleaved measurements in a row, each printed")
     parser.add_argument("--threads", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--keep", type=Path, help="export into (and reuse from) this folder instead of a temporary one")
     parser.add_argument("--from", dest="source", type=Path, help="time the fp32/ and int8/ exports in DIR, no torch")
@@ -169,12 +175,12 @@ def main() -> None:
                 )
         engines.update(provider_engines(root, args.threads, feeds))
         cosine = token_cosine(engines["onnxruntime int8"][ENCODER]()[0], tokens_i.numpy())
-        load_before = os.getloadavg()[0]
-        with torch.no_grad():
-            times = interleaved_times(engines, args.repeat)
-    size = "tiny" if config == TINY_CONFIG else "full size"
-    versions = f"onnxruntime {ort.__version__}, torch {torch.__version__}"
-    print_table(times, size, versions, args.threads, cosine, (load_before, os.getloadavg()[0]))
+        size = "tiny" if config == TINY_CONFIG else "full size"
+        versions = f"onnxruntime {ort.__version__}, torch {torch.__version__}"
+        for _ in range(args.rounds):
+            with torch.no_grad():
+                times, loads = interleaved_times(engines, args.repeat)
+            print_table(times, size, versions, args.threads, cosine, loads)
 
 
 def main_without_torch(args: argparse.Namespace) -> None:
@@ -184,36 +190,33 @@ def main_without_torch(args: argparse.Namespace) -> None:
     engines = provider_engines(args.source, args.threads, feeds)
     int8_tokens = engines["onnxruntime int8"][ENCODER]()[0]
     dots = (int8_tokens * tokens).sum(-1) / (np.linalg.norm(int8_tokens, axis=-1) * np.linalg.norm(tokens, axis=-1))
-    load_before = os.getloadavg()[0]
-    times = interleaved_times(engines, args.repeat)
     width = read_manifest(args.source / "fp32").enc_dim
     size = f"exports in {args.source} (encoder width {width})"
-    print_table(
-        times,
-        size,
-        f"onnxruntime {ort.__version__}, no torch",
-        args.threads,
-        float(dots.min()),
-        (load_before, os.getloadavg()[0]),
-    )
+    versions = f"onnxruntime {ort.__version__}, no torch"
+    for _ in range(args.rounds):
+        times, loads = interleaved_times(engines, args.repeat)
+        print_table(times, size, versions, args.threads, float(dots.min()), loads)
 
 
 Times = dict[str, dict[str, list[float]]]
+Loads = dict[str, list[float]]
 
 
-def interleaved_times(engines: dict[str, dict[str, Callable[[], object]]], repeat: int) -> Times:
-    """ms of every run per engine and graph, engines alternating run by run."""
+def interleaved_times(engines: dict[str, dict[str, Callable[[], object]]], repeat: int) -> tuple[Times, Loads]:
+    """ms of every run per engine and graph, engines alternating run by run; the load average at each round."""
     times: dict[str, dict[str, list[float]]] = {engine: {role: [] for role in runs} for engine, runs in engines.items()}
+    loads: Loads = {role: [] for role in (ENCODER, DECODER, POINT_HEAD)}
     for role in (ENCODER, DECODER, POINT_HEAD):
         for runs in engines.values():
             for _ in range(2):
                 runs[role]()
         for _ in range(repeat):
+            loads[role].append(os.getloadavg()[0])
             for engine, runs in engines.items():
                 start = time.perf_counter()
                 runs[role]()
                 times[engine][role].append(1000.0 * (time.perf_counter() - start))
-    return times
+    return times, loads
 
 
 def _verdict(value: float, limit: float, at_most: bool) -> str:
@@ -221,7 +224,7 @@ def _verdict(value: float, limit: float, at_most: bool) -> str:
     return "met" if ok else "MISSED"
 
 
-def print_table(times: Times, size: str, versions: str, threads: int, cosine: float, load: tuple[float, float]) -> None:
+def print_table(times: Times, size: str, versions: str, threads: int, cosine: float, loads: Loads) -> None:
     """Ratios against the first engine (torch eager; onnxruntime fp32 on the CPU provider without torch)."""
     best = {engine: {role: min(t) for role, t in by_role.items()} for engine, by_role in times.items()}
     median = {engine: {role: float(np.median(t)) for role, t in by_role.items()} for engine, by_role in times.items()}
@@ -229,7 +232,8 @@ def print_table(times: Times, size: str, versions: str, threads: int, cosine: fl
     baseline = best[base_name]
     runs = len(next(iter(times[base_name].values())))
     print(f"\nfrontend benchmark: {size}, {threads} threads, CPU, {versions}; ratios against {base_name}")
-    print(f"best / median of {runs} interleaved runs; load average {load[0]:.2f} before, {load[1]:.2f} after")
+    load = ", ".join(f"{role} {min(seen):.2f}-{max(seen):.2f}" for role, seen in loads.items())
+    print(f"best / median of {runs} interleaved runs; 1-min load average while timing: {load}")
     print(f"{'engine':<18}" + "".join(f"{role + ' ms':>22}{'ratio':>7}" for role in baseline) + f"{'total ratio':>13}")
     for engine in best:
         cells = "".join(
@@ -240,8 +244,9 @@ def print_table(times: Times, size: str, versions: str, threads: int, cosine: fl
         print(f"{engine:<18}{cells}{total:13.2f}")
     for precision in ("fp32", "int8"):
         if f"openvino {precision}" in best:
-            ratio = sum(best[f"openvino {precision}"].values()) / sum(best[f"onnxruntime {precision}"].values())
-            print(f"openvino / cpu provider, {precision}: {ratio:.2f}")
+            ov, cpu = best[f"openvino {precision}"], best[f"onnxruntime {precision}"]
+            graphs = ", ".join(f"{role} {ov[role] / cpu[role]:.2f}" for role in cpu)
+            print(f"openvino / cpu provider, {precision}: total {sum(ov.values()) / sum(cpu.values()):.2f} ({graphs})")
     if base_name == "torch eager":
         fp32 = sum(best["onnxruntime fp32"].values()) / sum(baseline.values())
         int8 = sum(best["onnxruntime int8"].values()) / sum(baseline.values())
