@@ -69,9 +69,13 @@ def installation(report: dict[str, Any]) -> list[str]:
     """The build, its providers and the accelerators into `report`; problems found."""
     import onnxruntime as ort
 
+    from runtime.onnx import gpu_libraries
     from runtime.onnx.builds import installed_builds
 
     builds = installed_builds()
+    loads, cuda = gpu_libraries.driver()
+    report["nvidia_driver"] = {"loads": loads, "cuda": None if cuda is None else "{}.{}".format(*cuda)}
+    report["build_cuda"] = gpu_libraries.build_cuda_major()
     report["onnxruntime"] = ort.__version__
     report["builds"] = [{"name": name, "version": version} for name, version in builds]
     report["providers_in_build"] = ort.get_available_providers()
@@ -140,6 +144,10 @@ def print_report(report: dict[str, Any]) -> None:
     print(f"providers in this build: {', '.join(report['providers_in_build'])}")
     seen = report["accelerators"]
     print(f"accelerators seen: {'; '.join(seen) if seen else 'none (CPU only)'}")
+    driver = report["nvidia_driver"]
+    runs = f"runs CUDA {driver['cuda']}" if driver["cuda"] else "loads" if driver["loads"] else "none (no libcuda.so.1)"
+    built = f"; this onnxruntime is built for CUDA {report['build_cuda']}" if report["build_cuda"] else ""
+    print(f"NVIDIA driver: {runs}{built}")
     if "model" not in report:
         return
     model = report["model"]
