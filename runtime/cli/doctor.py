@@ -76,6 +76,7 @@ def installation(report: dict[str, Any]) -> list[str]:
     loads, cuda = gpu_libraries.driver()
     report["nvidia_driver"] = {"loads": loads, "cuda": None if cuda is None else "{}.{}".format(*cuda)}
     report["build_cuda"] = gpu_libraries.build_cuda_major()
+    report["not_preloaded"] = list(gpu_libraries.preload())  # NVIDIA pip libraries onnxruntime could not load
     report["onnxruntime"] = ort.__version__
     report["builds"] = [{"name": name, "version": version} for name, version in builds]
     report["providers_in_build"] = ort.get_available_providers()
@@ -148,6 +149,8 @@ def print_report(report: dict[str, Any]) -> None:
     runs = f"runs CUDA {driver['cuda']}" if driver["cuda"] else "loads" if driver["loads"] else "none (no libcuda.so.1)"
     built = f"; this onnxruntime is built for CUDA {report['build_cuda']}" if report["build_cuda"] else ""
     print(f"NVIDIA driver: {runs}{built}")
+    for line in report["not_preloaded"]:
+        print(f"not preloaded: {line}")
     if "model" not in report:
         return
     model = report["model"]
