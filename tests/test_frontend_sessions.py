@@ -12,6 +12,7 @@ import onnxruntime as ort
 import pytest
 from conftest import TINY_MODEL
 
+from runtime.onnx import start_failures
 from runtime.onnx.frontend import OnnxFrontend
 from runtime.onnx.providers import ProviderPlan, engine_cache_root
 from runtime.onnx.sessions import CPU, plan_providers, report_providers, resolve_providers
@@ -170,9 +171,11 @@ def test_a_provider_that_raises_at_start_falls_back_to_cpu(monkeypatch: pytest.M
 
     monkeypatch.setattr(ort, "get_available_providers", lambda: ["CUDAExecutionProvider", CPU])
     monkeypatch.setattr(ort, "InferenceSession", session)
+    monkeypatch.setattr(start_failures, "_ERRORS", {})
     with caplog.at_level(logging.WARNING, logger="vista_edge.providers"):
         frontend = OnnxFrontend(TINY_MODEL, providers="cuda,cpu")
     assert frontend.used_providers["decoder"] == [CPU]
-    assert "decoder.onnx: onnxruntime could not open it" not in caplog.text  # its raw text is the cause's input only
-    assert len(frontend.provider_warnings) == 1
+    # onnxruntime's raw text is kept as the cause's input, and the log has the one cause line only
+    assert start_failures._ERRORS["CUDAExecutionProvider"].startswith("Failed to load library libonnxruntime_providers")
+    assert len(frontend.provider_warnings) == 1 and caplog.text.count("cuda skipped") == 1
     assert frontend.provider_warnings[0].startswith("cuda skipped for encoder, decoder, point_head: ")
