@@ -81,6 +81,11 @@ def test_the_fix_names_the_extra_of_the_build_s_cuda() -> None:
     assert gpu_extra(12) == "pip install -e '.[gpu-cu12]'" and gpu_extra(12, tensorrt=True).endswith("[tensorrt-cu12]'")
 
 
+def test_a_tensorrt_major_the_extras_do_not_pin_names_its_own_wheel() -> None:
+    cause = diagnose("tensorrt", "libnvinfer.so.11: cannot open shared object file", NO_DRIVER_13)
+    assert cause.line() == "tensorrt: TensorRT 11 missing (libnvinfer.so.11): pip install 'tensorrt-cu13-libs==11.*'"
+
+
 def test_a_driver_older_than_cuda_12_asks_for_a_driver_update() -> None:
     old = Machine(build_cuda=13, driver_cuda=(11, 8), has_driver=True)
     cause = diagnose("cuda", text("issue_cuda13_build_on_older_driver"), old)

@@ -68,8 +68,9 @@ def library_cause(alias: str, library: str, machine: Machine) -> Cause:
         return Cause(alias, f"{library} missing: {machine.build} is not the GPU build", gpu_extra(machine.build_cuda))
     if name.startswith(("libnvinfer", "libnvonnxparser")):
         version = f"TensorRT {major}" if major else "TensorRT"
-        if major and major != 10:
-            return Cause(alias, f"{version} missing ({library})", "this onnxruntime build's TensorRT provider needs it")
+        if major and major != 10:  # a newer onnxruntime than the tensorrt extras were pinned for
+            wheel = f"tensorrt-cu{machine.build_cuda or 13}-libs=={major}.*"
+            return Cause(alias, f"{version} missing ({library})", f"pip install '{wheel}'")
         return Cause(alias, f"{version} missing ({library})", gpu_extra(machine.build_cuda, tensorrt=True))
     if name.startswith("libcudnn"):
         return Cause(alias, f"cuDNN {major or 9} missing ({library})", gpu_extra(machine.build_cuda))
