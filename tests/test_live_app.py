@@ -312,3 +312,16 @@ def test_a_bad_frontend_factory_is_one_line_and_exit_2(tmp_path, spec, message):
     assert result.returncode == 2, result.stderr
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert message in lines[-1] and "Traceback" not in result.stderr
+
+
+def test_a_live_run_without_the_mavlink_extra_streams_udp_json(tmp_path):
+    """`pip install -e '.[gpu]'` has no pymavlink: a run that streams UDP JSON must not need it."""
+    out = tmp_path / "out"
+    argv = ["--tum", str(REPO / "samples" / "loop2_short"), "--realtime", "--duration", "3"]
+    argv += ["--udp-json", f"127.0.0.1:{free_udp_port()}", "-q", "-o", str(out)]
+    script = f"import sys; sys.modules['pymavlink'] = None\nfrom runtime.cli import main\nsys.exit(main({argv!r}))"
+    result = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True, timeout=180)
+    assert result.returncode == 0, result.stderr
+    assert "Traceback" not in result.stderr and "pymavlink" not in result.stderr
+    summary = json.loads((out / "live_summary.json").read_text())
+    assert summary["frames"] > 0 and set(summary["links"]) == {"udp_json"}

@@ -14,13 +14,12 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from runtime.keyframes.backend import MapSnapshot
 from runtime.live.events import FrameStepped, LiveEvents
-from runtime.outputs.mavlink import FlightControllerState
 from runtime.sources.base import Frame
 from runtime.stream.frames import LocalFrame, Mounting, level_rotation, roll_pitch_from_accel
 from runtime.stream.pose_stream import Event, PoseStream
@@ -28,6 +27,9 @@ from runtime.stream.sample import PoseSample, PoseSink
 from runtime.stream.scale import MetricScale, range_ratio
 from runtime.tracking.anchor import KeyframeAnchor, TrackResult, transform_pose
 from runtime.tracking.live_tracker import LiveTracker
+
+if TYPE_CHECKING:  # the MAVLink extra is optional: a run without a flight controller never imports it
+    from runtime.outputs.mavlink import FlightControllerState
 
 RANGE_MAX_AGE_NS = 500_000_000
 URGENT_OVERLAP = 0.8  # the newest keyframe's share of the view below this: ask for the next keyframe now
