@@ -63,12 +63,52 @@ class EliminationPlan:
         return len(self.core_nodes)
 
 
+@dataclass(frozen=True)
+class _Numbering:
+    """Where each free node went. Arrays indexed by free id have num_free + 1 entries, so that a
+    fixed endpoint (-1) reads the last one (-1; size 0).
+
+    `core_of` core index (-1: eliminated); `group_of`, `slot_of` its group among those of its size
+    and its place in it; `size_of` that size m; `members[m]` (G, m) the groups' nodes;
+    `neighbours[m]` (G, 2) their core neighbours (-1 = none); `num_core` the core's size.
+    """
+
+    core_of: np.ndarray
+    group_of: np.ndarray
+    slot_of: np.ndarray
+    size_of: np.ndarray
+    members: dict[int, np.ndarray]
+    neighbours: dict[int, np.ndarray]
+    num_core: int
+
+
 def plan_elimination(free_a: np.ndarray, free_b: np.ndarray, num_free: int, eliminate: bool = True) -> EliminationPlan:
     """Plan for edges with endpoints `free_a`, `free_b` in the free numbering (-1 = fixed node)."""
-    num_edges = len(free_a)
     both = (free_a >= 0) & (free_b >= 0)
     keys = np.unique(np.minimum(free_a, free_b)[both].astype(np.int64) * num_free + np.maximum(free_a, free_b)[both])
     lo, hi = keys // num_free, keys % num_free
+    eliminated, label, size = _eliminated(lo, hi, num_free, eliminate)
+    numbering = _number(lo, hi, eliminated, label, size)
+    nc = numbering.num_core
+    block_keys = _core_pattern(free_a, free_b, numbering)
+    core_indices = (block_keys % max(nc, 1)).astype(np.int32)
+    core_indptr = np.r_[0, np.cumsum(np.bincount(block_keys // max(nc, 1), minlength=nc))].astype(np.int32)
+    groups = (_group(m, free_a, free_b, numbering, block_keys) for m in (1, 2))
+    return EliminationPlan(
+        np.flatnonzero(~eliminated),
+        core_indptr,
+        core_indices,
+        _core_edge_scatter(free_a, free_b, numbering, block_keys),
+        _core_block(block_keys, nc, np.arange(nc), np.arange(nc)),
+        tuple(g for g in groups if len(g)),
+    )
+
+
+def _eliminated(
+    lo: np.ndarray, hi: np.ndarray, num_free: int, eliminate: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mask of the nodes in groups of one or two nodes of at most two free neighbours each, with the
+    component label of every node and the eliminated nodes' count per component."""
     degree = np.bincount(lo, minlength=num_free) + np.bincount(hi, minlength=num_free)
     eliminated = (degree <= 2) if eliminate else np.zeros(num_free, dtype=bool)
     inner = eliminated[lo] & eliminated[hi]
@@ -76,42 +116,55 @@ def plan_elimination(free_a: np.ndarray, free_b: np.ndarray, num_free: int, elim
     _, label = connected_components(graph, directed=False)
     size = np.bincount(label[eliminated], minlength=label.max(initial=0) + 1)
     eliminated &= size[label] <= 2
+    return eliminated, label, size
+
+
+def _number(lo: np.ndarray, hi: np.ndarray, eliminated: np.ndarray, label: np.ndarray, size: np.ndarray) -> _Numbering:
+    """Core numbering, and groups: eliminated nodes sorted by component; m = component size."""
+    num_free = len(eliminated)
     core_nodes = np.flatnonzero(~eliminated)
     core_of = np.full(num_free + 1, -1)  # index num_free (= -1) stays -1 for fixed endpoints
     core_of[core_nodes] = np.arange(len(core_nodes))
-
-    # Groups: eliminated nodes sorted by component; m = component size.
     group_of = np.full(num_free + 1, -1)
     slot_of = np.full(num_free + 1, -1)
-    members_by_size = {}
     size_of = np.zeros(num_free + 1, dtype=np.int64)
+    members = {}
     elim_ids = np.flatnonzero(eliminated)
     elim_ids = elim_ids[np.argsort(label[elim_ids], kind="stable")]
     for m in (1, 2):
         ids = elim_ids[size[label[elim_ids]] == m].reshape(-1, m)
-        members_by_size[m] = ids
+        members[m] = ids
         group_of[ids] = np.arange(len(ids))[:, None]
         slot_of[ids] = np.arange(m)[None, :]
         size_of[ids] = m
+    neighbours = {m: _core_neighbours(members[m], group_of, core_of, eliminated, lo, hi) for m in (1, 2)}
+    return _Numbering(core_of, group_of, slot_of, size_of, members, neighbours, len(core_nodes))
 
-    # Core neighbours of each group (distinct), from the distinct free node pairs.
-    neighbours = {m: np.full((len(members_by_size[m]), CORE_SLOTS), -1) for m in (1, 2)}
-    for m in (1, 2):
-        ids = members_by_size[m]
-        in_group = np.zeros(num_free, dtype=bool)
-        in_group[ids.reshape(-1)] = True
-        pair_group, pair_core = [], []
-        for u, v in ((lo, hi), (hi, lo)):
-            hit = in_group[u] & ~eliminated[v]
-            pair_group.append(group_of[u[hit]])
-            pair_core.append(core_of[v[hit]])
-        gk = np.unique(np.concatenate(pair_group) * max(len(core_nodes), 1) + np.concatenate(pair_core))
-        g, c = gk // max(len(core_nodes), 1), gk % max(len(core_nodes), 1)
-        rank = np.arange(len(g)) - np.searchsorted(g, g)
-        neighbours[m][g, rank] = c
 
-    # Core block pattern: diagonal, core-core edges, and the fill of each group's two core neighbours.
-    nc = len(core_nodes)
+def _core_neighbours(
+    ids: np.ndarray, group_of: np.ndarray, core_of: np.ndarray, eliminated: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> np.ndarray:
+    """(G, 2) distinct core neighbours of each group `ids` (G, m), from the distinct free node pairs."""
+    num_core = max(int(np.count_nonzero(~eliminated)), 1)
+    neighbours = np.full((len(ids), CORE_SLOTS), -1)
+    in_group = np.zeros(len(eliminated), dtype=bool)
+    in_group[ids.reshape(-1)] = True
+    pair_group, pair_core = [], []
+    for u, v in ((lo, hi), (hi, lo)):
+        hit = in_group[u] & ~eliminated[v]
+        pair_group.append(group_of[u[hit]])
+        pair_core.append(core_of[v[hit]])
+    gk = np.unique(np.concatenate(pair_group) * num_core + np.concatenate(pair_core))
+    g, c = gk // num_core, gk % num_core
+    rank = np.arange(len(g)) - np.searchsorted(g, g)
+    neighbours[g, rank] = c
+    return neighbours
+
+
+def _core_pattern(free_a: np.ndarray, free_b: np.ndarray, numbering: _Numbering) -> np.ndarray:
+    """Sorted keys row·C + col of the core's blocks: diagonal, core-core edges, and the fill of each
+    group's two core neighbours."""
+    nc, core_of = numbering.num_core, numbering.core_of
     ca, cb = core_of[free_a], core_of[free_b]
     core_edge = (ca >= 0) & (cb >= 0)
     pattern = [np.arange(nc, dtype=np.int64) * (nc + 1)]
@@ -120,69 +173,70 @@ def plan_elimination(free_a: np.ndarray, free_b: np.ndarray, num_free: int, elim
         cb[core_edge].astype(np.int64) * nc + ca[core_edge],
     ]
     for m in (1, 2):
-        c1, c2 = neighbours[m][:, 0], neighbours[m][:, 1]
+        c1, c2 = numbering.neighbours[m][:, 0], numbering.neighbours[m][:, 1]
         pair = (c1 >= 0) & (c2 >= 0)
         pattern += [c1[pair].astype(np.int64) * nc + c2[pair], c2[pair].astype(np.int64) * nc + c1[pair]]
-    block_keys = np.unique(np.concatenate(pattern))
-    core_indices = (block_keys % max(nc, 1)).astype(np.int32)
-    core_indptr = np.r_[0, np.cumsum(np.bincount(block_keys // max(nc, 1), minlength=nc))].astype(np.int32)
+    return np.unique(np.concatenate(pattern))
 
-    def core_block(row: np.ndarray, col: np.ndarray) -> np.ndarray:
-        return np.searchsorted(block_keys, row.astype(np.int64) * nc + col)
 
-    # Which edges belong to a group (an eliminated endpoint) and which to the core.
-    endpoints = (free_a, free_b)
-    owner_group = np.maximum(group_of[free_a], group_of[free_b])
-    owner_size = np.maximum(size_of[free_a], size_of[free_b])
+def _core_block(block_keys: np.ndarray, nc: int, row: np.ndarray, col: np.ndarray) -> np.ndarray:
+    """Block index of the core blocks (row, col)."""
+    return np.searchsorted(block_keys, row.astype(np.int64) * nc + col)
+
+
+def _core_edge_scatter(
+    free_a: np.ndarray, free_b: np.ndarray, numbering: _Numbering, block_keys: np.ndarray
+) -> sp.csr_matrix:
+    """(core blocks, E): the signed per-edge blocks whose both endpoints are core nodes, into the core."""
+    endpoints, core_of = (free_a, free_b), numbering.core_of
     core_rows, core_cols, core_vals = [], [], []
     for r_end, c_end, sign in _EDGE_TERMS:
         rows, cols = core_of[endpoints[r_end]], core_of[endpoints[c_end]]
         hit = (rows >= 0) & (cols >= 0)  # core-core terms, including a group edge's own core diagonal
-        core_rows.append(core_block(rows[hit], cols[hit]))
+        core_rows.append(_core_block(block_keys, numbering.num_core, rows[hit], cols[hit]))
         core_cols.append(np.flatnonzero(hit))
         core_vals.append(np.full(int(hit.sum()), sign))
-    core_edge_scatter = _scatter(core_rows, core_cols, core_vals, (len(block_keys), num_edges))
+    return _scatter(core_rows, core_cols, core_vals, (len(block_keys), len(free_a)))
 
-    groups = []
-    for m in (1, 2):
-        slots = m + CORE_SLOTS
-        owned = owner_size == m
-        group = owner_group[owned]
-        local_slot = []
-        for end in endpoints:
-            node = end[owned]
-            slot = np.where(group_of[node] >= 0, slot_of[node], -1)
-            core_node = core_of[node]
-            for k in range(CORE_SLOTS):
-                slot = np.where((core_node >= 0) & (neighbours[m][group, k] == core_node), m + k, slot)
-            local_slot.append(slot)
-        rows_t, cols_t, vals_t = [], [], []
-        for r_end, c_end, sign in _EDGE_TERMS:
-            sr, sc = local_slot[r_end], local_slot[c_end]
-            hit = (sr >= 0) & (sr < m) & (sc >= 0)  # rows of the group's own nodes: [H_PP, H_PC]
-            rows_t.append((group[hit] * m + sr[hit]) * slots + sc[hit])
-            cols_t.append(np.flatnonzero(owned)[hit])
-            vals_t.append(np.full(int(hit.sum()), sign))
-        edge_scatter = _scatter(rows_t, cols_t, vals_t, (len(members_by_size[m]) * m * slots, num_edges))
-        c = neighbours[m]
-        rows_s, cols_s = [], []
-        for s in range(CORE_SLOTS):
-            for t in range(CORE_SLOTS):
-                valid = (c[:, s] >= 0) & (c[:, t] >= 0)
-                rows_s.append(core_block(c[valid, s], c[valid, t]))
-                cols_s.append(np.flatnonzero(valid) * CORE_SLOTS * CORE_SLOTS + s * CORE_SLOTS + t)
-        vals_s = [np.ones(len(r)) for r in rows_s]
-        schur_to_core = _scatter(rows_s, cols_s, vals_s, (len(block_keys), len(c) * CORE_SLOTS * CORE_SLOTS))
-        groups.append(EliminatedGroups(m, members_by_size[m], c, edge_scatter, schur_to_core))
 
-    return EliminationPlan(
-        core_nodes,
-        core_indptr,
-        core_indices,
-        core_edge_scatter,
-        core_block(np.arange(nc), np.arange(nc)),
-        tuple(g for g in groups if len(g)),
-    )
+def _group(
+    m: int, free_a: np.ndarray, free_b: np.ndarray, numbering: _Numbering, block_keys: np.ndarray
+) -> EliminatedGroups:
+    """The groups of size m: their rows [H_PP, H_PC] from the edges they own, and their Schur blocks' places."""
+    slots = m + CORE_SLOTS
+    owned = np.maximum(numbering.size_of[free_a], numbering.size_of[free_b]) == m
+    group = np.maximum(numbering.group_of[free_a], numbering.group_of[free_b])[owned]
+    neighbours = numbering.neighbours[m]
+    local_slot = []
+    for end in (free_a, free_b):
+        node = end[owned]
+        slot = np.where(numbering.group_of[node] >= 0, numbering.slot_of[node], -1)
+        core_node = numbering.core_of[node]
+        for k in range(CORE_SLOTS):
+            slot = np.where((core_node >= 0) & (neighbours[group, k] == core_node), m + k, slot)
+        local_slot.append(slot)
+    rows_t, cols_t, vals_t = [], [], []
+    for r_end, c_end, sign in _EDGE_TERMS:
+        sr, sc = local_slot[r_end], local_slot[c_end]
+        hit = (sr >= 0) & (sr < m) & (sc >= 0)  # rows of the group's own nodes: [H_PP, H_PC]
+        rows_t.append((group[hit] * m + sr[hit]) * slots + sc[hit])
+        cols_t.append(np.flatnonzero(owned)[hit])
+        vals_t.append(np.full(int(hit.sum()), sign))
+    members = numbering.members[m]
+    edge_scatter = _scatter(rows_t, cols_t, vals_t, (len(members) * m * slots, len(free_a)))
+    return EliminatedGroups(m, members, neighbours, edge_scatter, _schur_to_core(neighbours, numbering, block_keys))
+
+
+def _schur_to_core(neighbours: np.ndarray, numbering: _Numbering, block_keys: np.ndarray) -> sp.csr_matrix:
+    """(core blocks, G·4): where each group's 2x2-slot Schur complement adds into the core."""
+    rows_s, cols_s = [], []
+    for s in range(CORE_SLOTS):
+        for t in range(CORE_SLOTS):
+            valid = (neighbours[:, s] >= 0) & (neighbours[:, t] >= 0)
+            rows_s.append(_core_block(block_keys, numbering.num_core, neighbours[valid, s], neighbours[valid, t]))
+            cols_s.append(np.flatnonzero(valid) * CORE_SLOTS * CORE_SLOTS + s * CORE_SLOTS + t)
+    vals_s = [np.ones(len(r)) for r in rows_s]
+    return _scatter(rows_s, cols_s, vals_s, (len(block_keys), len(neighbours) * CORE_SLOTS * CORE_SLOTS))
 
 
 def _scatter(rows: list, cols: list, vals: list, shape: tuple[int, int]) -> sp.csr_matrix:

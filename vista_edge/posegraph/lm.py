@@ -181,95 +181,129 @@ def levenberg_marquardt(
     one) while each step still removes most of the previous decrease; a rejected chord step or a
     slow one triggers a fresh factorisation. Fixed points are the same (g = 0), so the optimum is exact.
     """
-    start = time.perf_counter()
-    poses = world_T_nodes.copy()
-    free_ids = np.flatnonzero(free)
-    free_index = np.full(len(poses), -1)
-    free_index[free_ids] = np.arange(len(free_ids))
-    kernel = params.robust
-    current = _Iterate(poses, edges, kernel)
-    cost = cost_before = current.cost
-    counts = {"iterations": 0, "rejected": 0, "factorizations": 0}
-    linear = {"solver": ""}
+    run = _Run(world_T_nodes, free, edges, params)
+    reason = run.optimize()
+    return run.poses, run.report(reason)
 
-    def report(reason: StopReason) -> OptimizeReport:
+
+class _Run:
+    """One optimisation's state: the accepted iterate, the damping λ (and its growth ν), the counters.
+
+    `need_factor` says whether the next solve factorises afresh; `last_decrease` and `chord_before`
+    are what the chord-step rule compares against.
+    """
+
+    def __init__(self, world_T_nodes: np.ndarray, free: np.ndarray, edges: factors.EdgeSet, params: LMParams) -> None:
+        self.start = time.perf_counter()
+        self.params, self.edges, self.kernel = params, edges, params.robust
+        self.poses = world_T_nodes.copy()
+        self.free_ids = np.flatnonzero(free)
+        self.current = _Iterate(self.poses, edges, self.kernel)
+        self.cost = self.cost_before = self.current.cost
+        self.iterations = self.rejected = self.factorizations = 0
+        self.system: NormalEquations | None = None
+        self.lam, self.nu = params.lambda_init, 2.0
+        self.need_factor, self.last_decrease, self.scaling, self.chord_before = True, np.inf, None, False
+
+    def report(self, reason: StopReason) -> OptimizeReport:
         return OptimizeReport(
-            cost_before,
-            cost,
-            counts["iterations"],
-            counts["rejected"],
-            counts["factorizations"],
-            time.perf_counter() - start,
+            self.cost_before,
+            self.cost,
+            self.iterations,
+            self.rejected,
+            self.factorizations,
+            time.perf_counter() - self.start,
             reason,
-            len(free_ids),
-            len(edges),
-            linear["solver"],
+            len(self.free_ids),
+            len(self.edges),
+            "" if self.system is None else self.system.solver,
         )
 
-    if len(free_ids) == 0 or len(edges) == 0:
-        return poses, report(StopReason.NOTHING_TO_DO)
-    system = NormalEquations(
-        free_index[edges.a], free_index[edges.b], len(free_ids), resolve_solver(params.linear_solver)
-    )
-    linear["solver"] = system.solver
-    lam, nu = params.lambda_init, 2.0
-    need_factor, last_decrease, scaling, chord_before = True, np.inf, None, False
-    while counts["iterations"] < params.max_iters:
-        counts["iterations"] += 1
-        lin = _Linearization(system, current, edges, kernel, with_blocks=need_factor)
-        if np.max(np.abs(lin.g)) <= params.grad_tol * max(cost, 1.0):
-            return poses, report(StopReason.CONVERGED_GRADIENT)
+    def optimize(self) -> StopReason:
+        """Linearise and step until a convergence test, the damping limit or `max_iters` stops it."""
+        if len(self.free_ids) == 0 or len(self.edges) == 0:
+            return StopReason.NOTHING_TO_DO
+        free_index = np.full(len(self.poses), -1)
+        free_index[self.free_ids] = np.arange(len(self.free_ids))
+        edges, params = self.edges, self.params
+        self.system = NormalEquations(
+            free_index[edges.a], free_index[edges.b], len(self.free_ids), resolve_solver(params.linear_solver)
+        )
+        while self.iterations < params.max_iters:
+            self.iterations += 1
+            lin = _Linearization(self.system, self.current, edges, self.kernel, with_blocks=self.need_factor)
+            if np.max(np.abs(lin.g)) <= params.grad_tol * max(self.cost, 1.0):
+                return StopReason.CONVERGED_GRADIENT
+            reason = self._step(lin)
+            if reason is not None:
+                return reason
+        return StopReason.MAX_ITERATIONS
+
+    def _step(self, lin: _Linearization) -> StopReason | None:
+        """Solve and try steps at one linearisation, raising λ after each rejected fresh step.
+
+        None once a step is accepted; a stop reason when the run ends here.
+        """
         while True:
-            fresh = need_factor
-            delta = None
-            if need_factor:
-                scaling = np.clip(system.diagonal(lin.blocks()), params.diag_min, params.diag_max)
-                try:
-                    system.factorize(lin.blocks(), lam * scaling)
-                    counts["factorizations"] += 1
-                    need_factor = False
-                except SingularSystemError:
-                    pass
-            if not need_factor:
-                try:
-                    delta = system.solve(-lin.g)
-                except SingularSystemError:
-                    need_factor = True
+            fresh = self.need_factor
+            delta = self._solve(lin)
             if delta is not None:
-                if np.max(np.abs(delta)) <= params.step_tol:
-                    return poses, report(StopReason.CONVERGED_STEP)
-                candidate = poses.copy()
-                update = partial(_left_update, delta.reshape(-1, 7), poses[free_ids])
-                candidate[free_ids] = map_rows(update, len(free_ids))
-                trial = _Iterate(candidate, edges, kernel)
-                new_cost = trial.cost
-                if np.isfinite(new_cost) and new_cost < cost:
-                    decrease = cost - new_cost
-                    if fresh:
-                        # F(δ) ≈ F + 2gᵀδ + δᵀHδ with (H + λD)δ = -g: predicted decrease = -gᵀδ + λδᵀDδ.
-                        predicted = -float(delta @ lin.g) + lam * float(delta @ (scaling * delta))
-                        gain = decrease / max(predicted, 1e-300)
-                        lam = max(lam * max(params.lambda_down_max, 1.0 - (2.0 * gain - 1.0) ** 3), params.lambda_min)
-                        nu = 2.0
-                        # After a large step the old matrix no longer models the cost: refactor.
-                        need_factor = float(np.max(np.abs(delta))) > params.chord_max_step
-                        remaining = decrease
-                    else:
-                        # Chord step with the factor of an earlier iterate: refactor once it stops paying.
-                        need_factor = decrease > params.chord_rate * last_decrease
-                        # Successive chord steps converge linearly at rate q = decrease / last decrease:
-                        # what is still to gain is about decrease·q/(1-q), what the tolerance is about.
-                        rate = decrease / last_decrease
-                        remaining = decrease * rate / (1.0 - rate) if chord_before and rate < 1.0 else decrease
-                    last_decrease, chord_before = decrease, not fresh
-                    poses, cost, current = candidate, new_cost, trial
-                    if min(decrease, remaining) <= params.rel_cost_tol * new_cost:
-                        return poses, report(StopReason.CONVERGED_COST)
-                    break
+                if np.max(np.abs(delta)) <= self.params.step_tol:
+                    return StopReason.CONVERGED_STEP
+                candidate = self.poses.copy()
+                update = partial(_left_update, delta.reshape(-1, 7), self.poses[self.free_ids])
+                candidate[self.free_ids] = map_rows(update, len(self.free_ids))
+                trial = _Iterate(candidate, self.edges, self.kernel)
+                if np.isfinite(trial.cost) and trial.cost < self.cost:
+                    return self._accept(lin, delta, fresh, trial)
             if fresh:
-                counts["rejected"] += 1
-                lam, nu = lam * nu, nu * 2.0
-                if lam > params.lambda_max:
-                    return poses, report(StopReason.NO_DECREASE)
-            need_factor = True
-    return poses, report(StopReason.MAX_ITERATIONS)
+                self.rejected += 1
+                self.lam, self.nu = self.lam * self.nu, self.nu * 2.0
+                if self.lam > self.params.lambda_max:
+                    return StopReason.NO_DECREASE
+            self.need_factor = True
+
+    def _solve(self, lin: _Linearization) -> np.ndarray | None:
+        """δ from (H + λD) δ = -g, factorising first when needed; None when the system is singular."""
+        if self.need_factor:
+            self.scaling = np.clip(self.system.diagonal(lin.blocks()), self.params.diag_min, self.params.diag_max)
+            try:
+                self.system.factorize(lin.blocks(), self.lam * self.scaling)
+                self.factorizations += 1
+                self.need_factor = False
+            except SingularSystemError:
+                pass
+        if self.need_factor:
+            return None
+        try:
+            return self.system.solve(-lin.g)
+        except SingularSystemError:
+            self.need_factor = True
+            return None
+
+    def _accept(self, lin: _Linearization, delta: np.ndarray, fresh: bool, trial: _Iterate) -> StopReason | None:
+        """Take the step: update λ (fresh steps) or the chord rule, then test the cost decrease."""
+        params = self.params
+        new_cost = trial.cost
+        decrease = self.cost - new_cost
+        if fresh:
+            # F(δ) ≈ F + 2gᵀδ + δᵀHδ with (H + λD)δ = -g: predicted decrease = -gᵀδ + λδᵀDδ.
+            predicted = -float(delta @ lin.g) + self.lam * float(delta @ (self.scaling * delta))
+            gain = decrease / max(predicted, 1e-300)
+            self.lam = max(self.lam * max(params.lambda_down_max, 1.0 - (2.0 * gain - 1.0) ** 3), params.lambda_min)
+            self.nu = 2.0
+            # After a large step the old matrix no longer models the cost: refactor.
+            self.need_factor = float(np.max(np.abs(delta))) > params.chord_max_step
+            remaining = decrease
+        else:
+            # Chord step with the factor of an earlier iterate: refactor once it stops paying.
+            self.need_factor = decrease > params.chord_rate * self.last_decrease
+            # Successive chord steps converge linearly at rate q = decrease / last decrease:
+            # what is still to gain is about decrease·q/(1-q), what the tolerance is about.
+            rate = decrease / self.last_decrease
+            remaining = decrease * rate / (1.0 - rate) if self.chord_before and rate < 1.0 else decrease
+        self.last_decrease, self.chord_before = decrease, not fresh
+        self.poses, self.cost, self.current = trial.poses, new_cost, trial
+        if min(decrease, remaining) <= params.rel_cost_tol * new_cost:
+            return StopReason.CONVERGED_COST
+        return None

@@ -187,31 +187,43 @@ def _build(
 ) -> SyntheticGraph:
     """Nodes, edges and chained initial poses of `passes` (i, j, loop) in order; `outliers` marks wrong
     passes (None: each loop pass is one with probability noise.outlier_fraction)."""
-    num_views = len(view_gt)
-    node_view: list[int] = []
-    node_gt: list[np.ndarray] = []
-    node_init: list[np.ndarray] = []
-    first_node = np.full(num_views, -1)
-    edges: list[tuple[int, int, str, np.ndarray, float, float, bool]] = []
+    builder = _Builder(view_gt, noise, rng)
+    for index, (i, j, loop) in enumerate(passes):
+        builder.add_pass(i, j, loop, None if outliers is None else bool(outliers[index]))
+    return builder.graph()
 
-    def add_node(view: int, inv_scale: float, init: np.ndarray) -> int:
-        node_view.append(view)
-        node_gt.append(_similarity(view_gt[view], inv_scale))
-        node_init.append(init)
-        return len(node_view) - 1
 
-    def later_node(view: int, inv_scale: float) -> int:
+class _Builder:
+    """The graph as it grows, pass by pass; the random draws of a pass come in a fixed order (graphs are deterministic in the seed)."""
+
+    def __init__(self, view_gt: np.ndarray, noise: GraphNoise, rng: np.random.Generator) -> None:
+        self.view_gt, self.noise, self.rng = view_gt, noise, rng
+        self.node_view: list[int] = []
+        self.node_gt: list[np.ndarray] = []
+        self.node_init: list[np.ndarray] = []
+        self.first_node = np.full(len(view_gt), -1)
+        self.edges: list[tuple[int, int, str, np.ndarray, float, float, bool]] = []
+        self.first_node[0] = self._add_node(0, 1.0, view_gt[0].copy())
+
+    def _add_node(self, view: int, inv_scale: float, init: np.ndarray) -> int:
+        self.node_view.append(view)
+        self.node_gt.append(_similarity(self.view_gt[view], inv_scale))
+        self.node_init.append(init)
+        return len(self.node_view) - 1
+
+    def _later_node(self, view: int, inv_scale: float) -> int:
         """A second or later node of `view`, with its scale edge to the first node."""
-        f = first_node[view]
-        true_ratio = inv_scale / sim3.scale(node_gt[f])
-        s = float(true_ratio * np.exp(noise.scale_edge_log * rng.standard_normal()))
-        n = add_node(view, inv_scale, node_init[f] @ _similarity(np.eye(4), s))
-        edges.append((n, f, "scale", _similarity(np.eye(4), s), s, float(rng.uniform(3.0, 10.0)), False))
+        f = self.first_node[view]
+        true_ratio = inv_scale / sim3.scale(self.node_gt[f])
+        s = float(true_ratio * np.exp(self.noise.scale_edge_log * self.rng.standard_normal()))
+        n = self._add_node(view, inv_scale, self.node_init[f] @ _similarity(np.eye(4), s))
+        self.edges.append((n, f, "scale", _similarity(np.eye(4), s), s, float(self.rng.uniform(3.0, 10.0)), False))
         return n
 
-    def add_pass(i: int, j: int, loop: bool, wrong: bool | None) -> None:
-        lam = float(np.exp(noise.pass_log_scale * rng.standard_normal()))
-        j_T_i = sim3.inverse(view_gt[j]) @ view_gt[i]
+    def _measure(self, i: int, j: int, lam: float, loop: bool, wrong: bool | None) -> tuple[np.ndarray, bool]:
+        """The pass's noisy j_T_i in its scale `lam`, replaced by a wrong one for an outlier."""
+        noise, rng = self.noise, self.rng
+        j_T_i = sim3.inverse(self.view_gt[j]) @ self.view_gt[i]
         measured = j_T_i.copy()
         measured[:3, :3] = j_T_i[:3, :3] @ so3.exp(noise.rotation_rad * rng.standard_normal(3))
         baseline = np.linalg.norm(j_T_i[:3, 3])
@@ -221,32 +233,35 @@ def _build(
         if outlier:
             measured[:3, :3] = measured[:3, :3] @ so3.exp(np.deg2rad(25.0) * rng.standard_normal(3))
             measured[:3, 3] += lam * 0.5 * rng.standard_normal(3)
-        inv_scale = 1.0 / lam
-        if first_node[i] < 0:  # new view: N_i = N_j' · T_ij, N_j' created first in this pass
-            nj = later_node(j, inv_scale)
-            ni = add_node(i, inv_scale, node_init[nj] @ measured)
-            first_node[i] = ni
-        else:
-            ni = later_node(i, inv_scale)
-            nj = later_node(j, inv_scale)
-        conf = float(rng.uniform(0.8, 1.6))
-        edges.append((ni, nj, "loop" if loop else "pose", measured, 1.0, conf, outlier))
+        return measured, outlier
 
-    first_node[0] = add_node(0, 1.0, view_gt[0].copy())
-    for index, (i, j, loop) in enumerate(passes):
-        add_pass(i, j, loop, None if outliers is None else bool(outliers[index]))
-    a, b, kind, T, s, c, out = zip(*edges, strict=True)
-    return SyntheticGraph(
-        np.array(node_view),
-        np.array(node_gt),
-        np.array(node_init),
-        np.array(a),
-        np.array(b),
-        np.array(kind),
-        np.array(T),
-        np.array(s),
-        np.array(c),
-        np.array(out),
-        view_gt,
-        first_node,
-    )
+    def add_pass(self, i: int, j: int, loop: bool, wrong: bool | None) -> None:
+        lam = float(np.exp(self.noise.pass_log_scale * self.rng.standard_normal()))
+        measured, outlier = self._measure(i, j, lam, loop, wrong)
+        inv_scale = 1.0 / lam
+        if self.first_node[i] < 0:  # new view: N_i = N_j' · T_ij, N_j' created first in this pass
+            nj = self._later_node(j, inv_scale)
+            ni = self._add_node(i, inv_scale, self.node_init[nj] @ measured)
+            self.first_node[i] = ni
+        else:
+            ni = self._later_node(i, inv_scale)
+            nj = self._later_node(j, inv_scale)
+        conf = float(self.rng.uniform(0.8, 1.6))
+        self.edges.append((ni, nj, "loop" if loop else "pose", measured, 1.0, conf, outlier))
+
+    def graph(self) -> SyntheticGraph:
+        a, b, kind, T, s, c, out = zip(*self.edges, strict=True)
+        return SyntheticGraph(
+            np.array(self.node_view),
+            np.array(self.node_gt),
+            np.array(self.node_init),
+            np.array(a),
+            np.array(b),
+            np.array(kind),
+            np.array(T),
+            np.array(s),
+            np.array(c),
+            np.array(out),
+            self.view_gt,
+            self.first_node,
+        )
