@@ -194,7 +194,7 @@ def _build(
 
 
 class _Builder:
-    """The graph as it grows, pass by pass; the random draws of a pass come in a fixed order (graphs are deterministic in the seed)."""
+    """The graph as it grows, pass by pass; each pass draws its noise in a fixed order (seeded graphs repeat)."""
 
     def __init__(self, view_gt: np.ndarray, noise: GraphNoise, rng: np.random.Generator) -> None:
         self.view_gt, self.noise, self.rng = view_gt, noise, rng
