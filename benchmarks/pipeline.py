@@ -38,7 +38,7 @@ from vista_edge.frontend import EncodedView, PairResult  # noqa: E402
 from vista_edge.keyframes import FlowKeyframer  # noqa: E402
 from vista_edge.preprocess import crop_resize, grey  # noqa: E402
 from vista_edge.slam import Slam  # noqa: E402
-from vista_edge.stage_timer import STAGES, StageTimer  # noqa: E402
+from vista_edge.stage_timer import STAGES  # noqa: E402
 
 TARGET_MS = 3.0
 CONFIG = {"keyframe_detection": "flow", "max_view_num": 10_000}
@@ -115,7 +115,7 @@ def time_floor(frames: list[np.ndarray]) -> dict[str, float]:
 def time_pipeline(frames: list[np.ndarray], frontend: ZeroCostFrontend) -> tuple[dict[str, float], Slam]:
     """CPU seconds per stage of a whole run (steps and finish) and the finished pipeline."""
     slam = Slam(frontend, CONFIG)
-    slam.timer = StageTimer(time.process_time)
+    slam.timer.clock = time.process_time  # CPU seconds of this process: the machine is shared
     start = time.process_time()
     for k, rgb in enumerate(frames):
         frontend.frame_index = k

@@ -89,7 +89,7 @@ def run_once(folder: Path, seed: int, p_outlier: float, robust: bool) -> dict:
     wall = time.perf_counter() - start
     timestamps, poses = slam.trajectory()
     ate = evaluate_ate(Trajectory(timestamps, poses), read_tum(folder / "groundtruth.txt")).rmse
-    frame_of = slam._frame_indices  # view -> frame index
+    frame_of = [record.frame_index for record in slam.keyframes]  # view -> frame index
     corrupted = recorder.corrupted
     outcome = slam.pass_outcomes()
     rejected = {(frame_of[i], frame_of[j]) for i, j, weight in outcome if weight < 0.1}

@@ -31,7 +31,7 @@ from runtime.sources.recorded import open_tum
 from runtime.stream.frames import parse_mounting
 from runtime.stream.pose_log import PoseLog
 from runtime.stream.scale import MetricScale
-from vista_edge.slam import Slam
+from vista_edge.slam import SchedulingPolicy, Slam
 
 pytestmark = pytest.mark.slow
 
@@ -148,7 +148,7 @@ def test_whole_oracle_flight_with_its_loop_closure_resets_a_few_times_at_most(tm
     """Both laps (600 frames, ~180 keyframe switches, a loop closure) in lock step with the keyframe work."""
     folder = render_sequence("loop2")
     oracle = OracleAdapter(folder)
-    slam = Slam(OracleAdapter(folder), live_config(None), live=True, stream_pgo_every=STREAM_PGO_EVERY)
+    slam = Slam(OracleAdapter(folder), live_config(None), SchedulingPolicy.live(stream_pgo_every=STREAM_PGO_EVERY))
     pose_log = PoseLog(tmp_path)
     loop = LiveLoop(
         LockstepKeyframes(SlamBackend(slam)), [], parse_mounting("forward"), MetricScale(fixed=1.0), pose_log=pose_log

@@ -9,12 +9,12 @@ from test_slam_graph import ExactFrontend, frames
 from runtime.keyframes.backend import SlamBackend
 from runtime.keyframes.job import live_config
 from runtime.sources.base import Frame
-from vista_edge.slam import Slam
+from vista_edge.slam import SchedulingPolicy, Slam
 
 
 def live_backend(count: int, max_queued: int = 3, **overrides) -> SlamBackend:
     config = {"keyframe_detection": "stride", "stride": 1, "loop_closure": False, **overrides}
-    return SlamBackend(Slam(ExactFrontend(count), config, live=True), max_queued=max_queued)
+    return SlamBackend(Slam(ExactFrontend(count), config, SchedulingPolicy.live()), max_queued=max_queued)
 
 
 def as_frames(count: int) -> list[Frame]:
@@ -79,7 +79,7 @@ def test_a_still_camera_gets_its_first_anchor_and_is_tracked():
     from runtime.tracking.live_tracker import LiveTracker
 
     oracle = OracleAdapter(render_sequence("loop2"))
-    backend = SlamBackend(Slam(oracle, live_config(None), live=True))
+    backend = SlamBackend(Slam(oracle, live_config(None), SchedulingPolicy.live()))
     still, _ = next(oracle.frames())
     tracker, anchor_at, tracked = LiveTracker(), None, 0
     for k in range(45):  # 1.5 s at 30 Hz

@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 from test_slam_graph import ExactFrontend, frames
 
 from vista_edge.pass_check import OdometryPose, PassCheck
-from vista_edge.slam import Slam
+from vista_edge.slam import SchedulingPolicy, Slam
 
 WRONG = Rotation.from_euler("y", 30, degrees=True).as_matrix()
 
@@ -36,7 +36,7 @@ def odometry(frontend: ExactFrontend, frame: int, session: int = 1) -> OdometryP
 
 def run(frontend: ExactFrontend, count: int, check: PassCheck | None, neighbours: int = 2) -> Slam:
     config = {"keyframe_detection": "stride", "stride": 1, "pgo": False, "loop_closure": False}
-    slam = Slam(frontend, {**config, "neighbor_edge_num": neighbours}, live=True, pass_check=check)
+    slam = Slam(frontend, {**config, "neighbor_edge_num": neighbours}, SchedulingPolicy.live(), pass_check=check)
     for k, (rgb, stamp) in enumerate(frames(count)):
         if check is not None:
             check.frame(odometry(frontend, k))

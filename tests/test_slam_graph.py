@@ -219,7 +219,7 @@ class VaryingFrontend(ExactFrontend):
 
 
 def test_best_node_K_is_its_pass_K_and_superseded_best_nodes_are_never_estimated(monkeypatch) -> None:
-    import vista_edge.slam as slam_module
+    import vista_edge.slam.passes as slam_module
 
     estimates: list[int] = []
 

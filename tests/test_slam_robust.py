@@ -111,7 +111,7 @@ def test_robust_false_optimises_the_official_cost_and_checks_nothing(monkeypatch
     monkeypatch.setattr(Slam, "_make_backend", staticmethod(Recording))
     slam = _run(ExactFrontend(COUNT), pgo_every=10, robust=robust)
     assert calls and all(("outliers" in overrides) == robust for overrides in calls)
-    assert (slam._loop_gate is not None) == robust
+    assert (slam.passes.loop_gate is not None) == robust
 
 
 def test_summary_json_carries_the_robust_counts() -> None:

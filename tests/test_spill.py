@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import io
 
 import numpy as np
@@ -9,13 +10,14 @@ from test_slam_graph import ExactFrontend, frames
 
 from vista_edge.outputs import collect_results
 from vista_edge.pointcloud import keyframe_points, write_keyframes_ply, write_ply
-from vista_edge.slam import Slam
+from vista_edge.slam import SchedulingPolicy, Slam
 from vista_edge.spill import Spill, Spilled, resolve
 
 
 def run(spill: Spill | None) -> Slam:
     config = {"keyframe_detection": "stride", "stride": 1, "loop_closure": False, "pgo_every": 4}
-    slam = Slam(ExactFrontend(24), config, live=True, spill=spill, active_views=5)
+    policy = dataclasses.replace(SchedulingPolicy.live(), active_views=5)
+    slam = Slam(ExactFrontend(24), config, policy, spill=spill)
     for rgb, stamp in frames(24):
         slam.step(rgb, stamp)
         while slam.deferred_units:
@@ -27,8 +29,8 @@ def run(spill: Spill | None) -> Slam:
 def test_a_spilled_run_keeps_every_keyframe_and_output(tmp_path):
     spill = Spill(tmp_path, ".out.vista-staging-keyframes-")
     spilled, in_ram = run(spill), run(None)
-    assert isinstance(spilled._images[0], Spilled) and isinstance(spilled.graph.views[0].first, Spilled)
-    assert not isinstance(spilled._images[-1], Spilled)  # the active window stays in RAM
+    assert isinstance(spilled.keyframes[0].image_rgb, Spilled) and isinstance(spilled.graph.views[0].first, Spilled)
+    assert not isinstance(spilled.keyframes[-1].image_rgb, Spilled)  # the active window stays in RAM
     for view in range(spilled.keyframe_count):
         a, b = spilled.keyframe(view), in_ram.keyframe(view)
         assert np.array_equal(a.image_rgb, b.image_rgb) and np.array_equal(a.depth, b.depth)

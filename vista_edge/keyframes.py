@@ -32,6 +32,9 @@ class Keyframer(Protocol):
 
     def is_keyframe(self, frame_index: int, grey_u8: np.ndarray) -> bool: ...
 
+    def take(self, grey_u8: np.ndarray) -> None:
+        """`grey_u8` became a keyframe by another rule (a still camera's second keyframe)."""
+
 
 class FlowKeyframer:
     """The official FlowTracker: LK from the keyframe's corners to the current 224 grey frame.
@@ -125,6 +128,9 @@ class StrideKeyframer:
         if self._indices is not None:
             return frame_index in self._indices
         return frame_index >= 1 and (frame_index - 1) % self.stride == 0
+
+    def take(self, grey_u8: np.ndarray) -> None:
+        """Nothing to reset: stride keyframes are fixed frame indices, whatever else became one."""
 
 
 def stride_keyframe_indices(total_frames: int, stride: int, max_view_num: int | None = None) -> list[int]:

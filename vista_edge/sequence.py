@@ -19,7 +19,7 @@ import numpy as np
 
 from vista_edge.config import SlamConfig, coerce_config
 from vista_edge.frontend import Frontend
-from vista_edge.slam import Slam, StepResult
+from vista_edge.slam import SchedulingPolicy, Slam, StepResult
 
 FrameIterable = Iterable[tuple[np.ndarray, float]]
 
@@ -52,7 +52,8 @@ class SequenceRun:
         self.slam = self._new_slam(self.config)
 
     def _new_slam(self, config: SlamConfig) -> Slam:
-        return Slam(self.frontend, config, total_frames=self.total_frames, retrieval=self.retrieval)
+        policy = SchedulingPolicy.recorded()  # every keyframe finished inside its step, as run.py
+        return Slam(self.frontend, config, policy, total_frames=self.total_frames, retrieval=self.retrieval)
 
     def run(self) -> Slam:
         """Process every frame, then `finish()`; returns the final `Slam`."""

@@ -92,7 +92,7 @@ class SlamJob:
 
     def build(self) -> SlamBackend:
         from vista_edge.pass_check import PassCheck
-        from vista_edge.slam import Slam
+        from vista_edge.slam import SchedulingPolicy, Slam
 
         # warnings of the keyframe side (the loop-retrieval fallback) print as in the parent: `vista-edge: …`
         logging.basicConfig(format="vista-edge: %(message)s", level=logging.WARNING)
@@ -112,9 +112,7 @@ class SlamJob:
         slam = Slam(
             frontend,
             live_config(self.config),
-            live=True,
-            background_pgo=True,
-            stream_pgo_every=STREAM_PGO_EVERY,
+            SchedulingPolicy.live(background_pgo=True, stream_pgo_every=STREAM_PGO_EVERY),
             spill=spill,
             pass_check=PassCheck(),
         )
