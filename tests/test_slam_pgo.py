@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 from test_slam_graph import ExactFrontend, frames
@@ -59,15 +57,10 @@ def recording(monkeypatch) -> list[RecordingGraph]:
     return made
 
 
-def policy(background: bool) -> SchedulingPolicy:
-    """The recorded schedule, with every PGO in the worker thread when `background`."""
-    return dataclasses.replace(SchedulingPolicy.recorded(), background_pgo=background)
-
-
 def _run(count: int, loops: dict[int, list[int]] | None = None, **overrides) -> Slam:
     background = overrides.pop("bg", False)
     config = {"keyframe_detection": "stride", "stride": 1, "loop_closure": False, **overrides}
-    slam = Slam(ExactFrontend(count), config, policy(background), total_frames=count)
+    slam = Slam(ExactFrontend(count), config, SchedulingPolicy.recorded(background_pgo=background), total_frames=count)
     if loops:
         slam.loop_detector = FixedLoops(loops)
     for rgb, stamp in frames(count):
@@ -106,7 +99,7 @@ def test_windowed_pgo_keeps_loop_nodes_free(recording) -> None:
 def test_background_pgo_matches_the_synchronous_result(recording) -> None:
     sync = _run(14, pgo_every=4)
     config = {"keyframe_detection": "stride", "stride": 1, "loop_closure": False, "pgo_every": 4}
-    background = Slam(ExactFrontend(14), config, policy(True), total_frames=14)
+    background = Slam(ExactFrontend(14), config, SchedulingPolicy.recorded(background_pgo=True), total_frames=14)
     for rgb, stamp in frames(14):
         background.step(rgb, stamp)
         background.pgo.wait()  # each windowed run is merged before the next frame
@@ -131,7 +124,7 @@ def test_a_refused_background_pgo_is_retried_and_counted_only_when_merged(record
     slow.__wrapped__ = async_optimizer.optimize_snapshot
     monkeypatch.setattr(async_optimizer, "optimize_snapshot", slow)
     config = {"keyframe_detection": "stride", "stride": 1, "loop_closure": False, "pgo_every": 2}
-    slam = Slam(ExactFrontend(8), config, policy(True), total_frames=8)
+    slam = Slam(ExactFrontend(8), config, SchedulingPolicy.recorded(background_pgo=True), total_frames=8)
     slam.loop_detector = FixedLoops({})
     for rgb, stamp in list(frames(8))[:5]:  # runs due at views 2 and 4: the second finds the first still running
         slam.step(rgb, stamp)
@@ -148,7 +141,7 @@ def test_a_refused_background_pgo_is_retried_and_counted_only_when_merged(record
 
 def test_loops_count_as_merged_only_with_the_pgo_result_that_covers_them(recording) -> None:
     config = {"keyframe_detection": "stride", "stride": 1, "loop_closure": False, "pgo_every": 5}
-    slam = Slam(ExactFrontend(12), config, policy(True), total_frames=12)
+    slam = Slam(ExactFrontend(12), config, SchedulingPolicy.recorded(background_pgo=True), total_frames=12)
     slam.loop_detector = FixedLoops({6: [1]})
     merged_after = []
     for rgb, stamp in frames(12):

@@ -35,6 +35,7 @@ def test_the_presets() -> None:
     assert live.still_camera_keyframe_s == BOOTSTRAP_S and not live.check_neighbour_cycles
     assert live.outlier_rounds == LIVE_OUTLIER_ROUNDS and live.background_pgo and live.stream_pgo_every == 5
     assert live.active_views == RECORDED.active_views == ACTIVE_VIEWS
+    assert SchedulingPolicy.recorded(background_pgo=True) == SchedulingPolicy(background_pgo=True)
 
 
 @pytest.mark.parametrize(

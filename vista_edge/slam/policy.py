@@ -59,9 +59,9 @@ class SchedulingPolicy:
             raise ConfigError(f"SchedulingPolicy still_camera_keyframe_s={wait!r}: use seconds >= 0, or None")
 
     @classmethod
-    def recorded(cls) -> SchedulingPolicy:
+    def recorded(cls, *, background_pgo: bool = False, stream_pgo_every: int | None = None) -> SchedulingPolicy:
         """The official schedule: every keyframe finished inside its `step()`."""
-        return cls()
+        return cls(background_pgo=background_pgo, stream_pgo_every=stream_pgo_every)
 
     @classmethod
     def live(cls, *, background_pgo: bool = False, stream_pgo_every: int | None = None) -> SchedulingPolicy:
