@@ -57,7 +57,7 @@ class MapDetail:
 
 
 class SlamBackend:
-    """`vista_edge.slam.Slam(live=True)` behind the keyframe process's calls.
+    """`vista_edge.slam.Slam` (the live scheduling policy) behind the keyframe process's calls.
 
     The queue of deferred units stays within `max_queued`: past it, the oldest extra neighbour
     passes are shed (loop searches and PGOs never are), so anchors do not wait behind it.
