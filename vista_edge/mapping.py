@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vista_edge.frontend import PairResult
+from vista_edge.geometry import sim3
+from vista_edge.geometry.sim3 import split as split_sim3  # noqa: F401 (slam.py imports it from here)
 from vista_edge.spill import Spilled, resolve
 
 MIN_WEIGHT = 1e-6
@@ -84,30 +86,6 @@ class ViewRecord:
 
     def best_maps(self) -> NodeMaps | None:
         return resolve(self.best)
-
-
-def sim3_scale(s: float) -> np.ndarray:
-    """The Sim(3) matrix of a pure scale s (identity rotation and translation)."""
-    return np.diag([s, s, s, 1.0])
-
-
-def nearest_similarity(world_T_node: np.ndarray) -> np.ndarray:
-    """The Sim(3) matrix closest to a 4x4 whose top-left block has drifted from s·R (SVD projection)."""
-    u, singular, vt = np.linalg.svd(world_T_node[:3, :3])
-    out = np.array(world_T_node, dtype=np.float64)
-    out[:3, :3] = float(np.mean(singular)) * (u @ vt)
-    out[3] = (0.0, 0.0, 0.0, 1.0)
-    return out
-
-
-def split_sim3(world_T_node: np.ndarray) -> tuple[np.ndarray, float]:
-    """Sim(3) matrix -> (SE(3) matrix with the scale dropped, scale)."""
-    linear = world_T_node[:3, :3]
-    scale = float(np.cbrt(np.linalg.det(linear)))
-    pose = np.eye(4)
-    pose[:3, :3] = linear / scale
-    pose[:3, 3] = world_T_node[:3, 3]
-    return pose, scale
 
 
 def depth_scale(
@@ -209,7 +187,7 @@ class ViewGraph:
         """
         if self.backend is not None:
             for node in range(len(self._backend_ids), len(self.node_poses)):
-                self.node_poses[node] = nearest_similarity(self.node_poses[node])
+                self.node_poses[node] = sim3.nearest(self.node_poses[node])
                 self._backend_ids.append(self.backend.add_node(self.node_views[node], self.node_poses[node]))
             for kind, a_local, b_local, measurement, conf in self._pending_edges:
                 a, b = self._backend_ids[a_local], self._backend_ids[b_local]
@@ -260,9 +238,9 @@ class ViewGraph:
             world_T_j = np.eye(4)
         else:
             scale, _ = depth_scale(pair.pts3d_j[..., 2], pair.conf_j, first.depth, first.conf)
-            world_T_j = self.node_poses[record.nodes[0]] @ sim3_scale(scale)
+            world_T_j = self.node_poses[record.nodes[0]] @ sim3.from_scale(scale)
         world_T_i = world_T_j @ pair.pose_ij.astype(np.float64)
-        world_per_unit = float(np.cbrt(np.linalg.det(world_T_j[:3, :3])))
+        world_per_unit = float(sim3.scale(world_T_j))
         return world_T_i, float(np.median(pair.pts3d_i[..., 2])) * world_per_unit
 
     def _add_node(self, view: int, partner: int, depth: np.ndarray, conf: np.ndarray, shared_K: PassIntrinsics) -> int:
@@ -286,7 +264,7 @@ class ViewGraph:
         else:
             first = record.first_maps()
             scale, scale_conf = depth_scale(maps.depth, maps.conf, first.depth, first.conf, scratch[:2])
-            self.node_poses.append(self.node_poses[record.nodes[0]] @ sim3_scale(scale))
+            self.node_poses.append(self.node_poses[record.nodes[0]] @ sim3.from_scale(scale))
             self._pending_edges.append(("scale", node, record.nodes[0], scale, scale_conf))
         record.nodes.append(node)
         record.partners.append(partner)

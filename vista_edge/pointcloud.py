@@ -6,6 +6,8 @@ from typing import BinaryIO
 
 import numpy as np
 
+from vista_edge.geometry import camera, se3
+
 
 def backproject(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     """(H, W) z-depth and K -> (H, W, 3) points in the camera frame: K^-1 [u, v, 1] · depth.
@@ -14,9 +16,25 @@ def backproject(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     """
     height, width = depth.shape
     u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
-    x = (u - K[0, 2]) / K[0, 0]
-    y = (v - K[1, 2]) / K[1, 1]
-    return np.stack([x * depth, y * depth, depth], axis=-1)
+    return camera.backproject(u, v, depth, K)
+
+
+def thinned_points(
+    depth: np.ndarray, conf: np.ndarray, K: np.ndarray, colors: np.ndarray, conf_thres: float, step: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Every `step`-th pixel each way with finite positive depth and conf > conf_thres: (M, 3) float64
+    points in the camera frame (depth's units) and (M, 3) uint8 colours (grey `colors` replicated).
+
+    The live view and the map outputs show the same points: both take them from here.
+    """
+    z = np.asarray(depth, dtype=np.float64)[::step, ::step]
+    c = np.asarray(conf)[::step, ::step]
+    v, u = np.mgrid[0 : depth.shape[0] : step, 0 : depth.shape[1] : step]
+    keep = np.isfinite(z) & (z > 0) & (c > conf_thres)
+    rgb = np.asarray(colors)[::step, ::step][keep]
+    if rgb.ndim == 1:
+        rgb = np.repeat(rgb[:, None], 3, axis=1)
+    return camera.backproject(u[keep], v[keep], z[keep], K), rgb.astype(np.uint8)
 
 
 def keyframe_points(
@@ -34,7 +52,7 @@ def keyframe_points(
     """
     keep = np.asarray(conf) > conf_thres
     local = backproject(np.asarray(depth) * float(np.ravel(scale)[0]), K)[keep]
-    xyz = local @ world_T_cam[:3, :3].T + world_T_cam[:3, 3]
+    xyz = se3.act(world_T_cam, local)
     return xyz.astype(np.float32), np.asarray(image_rgb)[keep].astype(np.uint8)
 
 

@@ -10,33 +10,23 @@ from __future__ import annotations
 
 import numpy as np
 
+from vista_edge.geometry import se3, so3
+
 ROW_NORM_EPS = 1e-12
 
 
 def rotation_from_rot9(rot9: np.ndarray) -> np.ndarray:
     """(..., 9) raw rotation -> (..., 3, 3) rotation matrix with det +1.
 
-    Mn = rows of M scaled to unit norm; Mn^T = U S V^T; R = V diag(1, 1, det(V U^T)) U^T.
-    Computed in float64 whatever the input dtype.
+    Mn = rows of M scaled to unit norm; Mn^T = U S V^T; R = V diag(1, 1, det(V U^T)) U^T, which is
+    the nearest rotation to Mn^T, transposed (`so3.project`). Computed in float64 whatever the input dtype.
     """
     matrix = np.asarray(rot9, dtype=np.float64).reshape(*np.shape(rot9)[:-1], 3, 3)
     norms = np.linalg.norm(matrix, axis=-1, keepdims=True)
     normalised = matrix / np.maximum(norms, ROW_NORM_EPS)
-    u, _, vt = np.linalg.svd(np.swapaxes(normalised, -1, -2))
-    v = np.swapaxes(vt, -1, -2)
-    ut = np.swapaxes(u, -1, -2)
-    det = np.linalg.det(v @ ut)
-    fix = np.ones((*det.shape, 3))
-    fix[..., 2] = np.sign(det) + (det == 0)
-    return (v * fix[..., None, :]) @ ut
+    return np.swapaxes(so3.project(np.swapaxes(normalised, -1, -2)), -1, -2)
 
 
 def pose_from_outputs(rot9: np.ndarray, translation: np.ndarray) -> np.ndarray:
     """(..., 9) raw rotation and (..., 3) translation -> (..., 4, 4) float64 rigid pose [[R, t], [0, 1]]."""
-    rotation = rotation_from_rot9(rot9)
-    t = np.asarray(translation, dtype=np.float64)
-    pose = np.zeros((*rotation.shape[:-2], 4, 4))
-    pose[..., :3, :3] = rotation
-    pose[..., :3, 3] = t
-    pose[..., 3, 3] = 1.0
-    return pose
+    return se3.from_rotation_translation(rotation_from_rot9(rot9), translation)

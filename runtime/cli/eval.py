@@ -8,14 +8,13 @@ Parsing imports nothing heavy; matplotlib is imported only to draw the plot.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from vista_edge import json_safe
 from vista_edge.errors import InputError, OutputError
-from vista_edge.json_safe import finite
 from vista_edge.versions import add_version_argument, runtime_lines
 
 if TYPE_CHECKING:
@@ -75,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     result = evaluate_ate(read_tum(args.est), reference(args), align=args.align, max_dt=args.max_dt)
     # the numbers first: a plot that cannot be written must not cost them
     if args.json:
-        print(json.dumps(finite(result.summary()), allow_nan=False), flush=True)
+        print(json_safe.dumps(result.summary(), indent=None), end="", flush=True)
     else:
         print(format_table(result.summary(), args.align), flush=True)
     default_plot = args.est.with_suffix(".ate.png")

@@ -23,8 +23,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from runtime.keyframes.job import KeyframeResult
 from runtime.live.loop import LiveLoop
 from runtime.sources.recorded import bad_frame_summary
@@ -170,22 +168,11 @@ class LiveSummaryFile:
         return None
 
 
-def plain(value: Any) -> Any:
-    """`value` with NumPy scalars and arrays (also inside dicts, lists, tuples) as Python numbers and lists."""
-    if isinstance(value, np.generic | np.ndarray):
-        return value.tolist()
-    if isinstance(value, dict):
-        return {str(key): plain(item) for key, item in value.items()}
-    if isinstance(value, list | tuple):
-        return [plain(item) for item in value]
-    return value
-
-
 def write_live_summary(summary: dict, folder: Path) -> None:
     """Write `live_summary.json` (strict JSON) in one rename; OutputError naming it when that fails."""
     target = folder / SUMMARY_NAME
     temporary = folder / f".{SUMMARY_NAME}.tmp"
-    text = json_safe.dumps(plain(summary))
+    text = json_safe.dumps(summary)
     try:
         with open(temporary, "w", encoding="utf-8") as handle:
             handle.write(text)

@@ -39,6 +39,15 @@ def from_rotation_translation_scale(R: np.ndarray, t: np.ndarray, s: np.ndarray 
     return T
 
 
+def from_scale(s: np.ndarray | float) -> np.ndarray:
+    """Sim3(I, 0, s) = diag(s, s, s, 1) for scales s (...): the scale edge's measurement."""
+    s = np.asarray(s, dtype=float)
+    T = identity(s.shape)
+    diagonal = np.arange(3)
+    T[..., diagonal, diagonal] = s[..., None]
+    return T
+
+
 def scale(T: np.ndarray) -> np.ndarray:
     """s = det(sR)^(1/3) (the determinant by the triple product: no LU per matrix)."""
     M = np.asarray(T, dtype=float)[..., :3, :3]
@@ -54,6 +63,27 @@ def rotation(T: np.ndarray) -> np.ndarray:
 def translation(T: np.ndarray) -> np.ndarray:
     """t, the last column."""
     return np.asarray(T)[..., :3, 3]
+
+
+def split(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rigid [[R, t], [0, 1]], s): the pose with its scale dropped, and the scale.
+
+    A world_T_cam Sim(3) maps pass units to the world: R and t place the camera, s sizes its depth.
+    """
+    T = np.asarray(T, dtype=float)
+    s = scale(T)
+    return from_rotation_translation_scale(T[..., :3, :3] / s[..., None, None], T[..., :3, 3], 1.0), s
+
+
+def nearest(M: np.ndarray) -> np.ndarray:
+    """The similarity nearest to a (..., 4, 4) whose top-left block has drifted from s·R.
+
+    sR -> mean(σ)·project(sR) (so3.polar), last row reset to [0, 0, 0, 1], t kept: products of
+    float32 passes are snapped back onto the group before they enter the pose graph.
+    """
+    M = np.asarray(M, dtype=float)
+    R, singular = so3.polar(M[..., :3, :3])
+    return from_rotation_translation_scale(R, M[..., :3, 3], np.mean(singular, axis=-1))
 
 
 def hat(xi: np.ndarray) -> np.ndarray:
@@ -124,9 +154,12 @@ def compose(T1: np.ndarray, T2: np.ndarray) -> np.ndarray:
 
 
 def act(T: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """p_a = a_T_b · p_b = s R p_b + t for points (..., 3)."""
-    T = np.asarray(T, dtype=float)
-    return np.einsum("...ij,...j->...i", T[..., :3, :3], p) + T[..., :3, 3]
+    """p_a = a_T_b · p_b = s R p_b + t for point sets (..., N, 3), one set per transform (..., 4, 4).
+
+    As `p @ (sR)ᵀ + t` (one matrix product per set) in the inputs' dtypes, as every point-cloud caller had it.
+    """
+    T = np.asarray(T)
+    return np.asarray(p) @ np.swapaxes(T[..., :3, :3], -1, -2) + T[..., None, :3, 3]
 
 
 def adjoint(T: np.ndarray) -> np.ndarray:

@@ -95,8 +95,30 @@ def compose(R1: np.ndarray, R2: np.ndarray) -> np.ndarray:
 
 
 def act(R: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Rotate points: p_a = a_R_b · p_b, (..., 3)."""
-    return np.einsum("...ij,...j->...i", R, p)
+    """Rotate point sets: p_a = a_R_b · p_b for points (..., N, 3), one set per rotation (..., 3, 3)."""
+    return np.asarray(p) @ np.swapaxes(R, -1, -2)
+
+
+def project(M: np.ndarray) -> np.ndarray:
+    """The rotation nearest to M (..., 3, 3) in the Frobenius norm (orthogonal Procrustes).
+
+    M = U S Vᵀ -> R = U diag(1, 1, d) Vᵀ with d = sign det(U Vᵀ) (1 where that is 0): a proper
+    rotation even where M holds a reflection. Used to average rotations (project their sum) and
+    to snap drifted poses back onto the group.
+    """
+    return polar(M)[0]
+
+
+def polar(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(project(M), its signed singular values (..., 3)): M ≈ R diag(σ) in the nearest-rotation frame.
+
+    mean(σ) = tr(Rᵀ M)/3 is the scale of the similarity s·R nearest to M.
+    """
+    u, singular, vt = np.linalg.svd(M)
+    det = np.linalg.det(u @ vt)
+    fix = np.ones((*det.shape, 3))
+    fix[..., 2] = np.sign(det) + (det == 0)
+    return (u * fix[..., None, :]) @ vt, singular * fix
 
 
 def adjoint(R: np.ndarray) -> np.ndarray:

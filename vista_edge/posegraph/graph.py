@@ -131,7 +131,7 @@ class PoseGraph:
             a = validation.node_id("a", a, len(self._poses))
             b = validation.node_id("b", b, len(self._poses))
             s = validation.positive("scale", scale)
-            measurement = np.diag([s, s, s, 1.0])
+            measurement = sim3.from_scale(s)
             scale_conf = validation.positive("conf", conf)
             return self._add_edge(
                 a, b, measurement, SCALE_EDGE_POSE_WEIGHT, scale_conf, False, factors.EdgeKind.TRUSTED
