@@ -156,8 +156,9 @@ def test_jacobians_match_finite_differences(group, kind, seed):
 def test_action_on_points_composes(group, seed):
     rng = np.random.default_rng(seed)
     A, B = (group.exp(sample_tangent(group, (4,), "far_scale", rng)) for _ in range(2))
-    p = rng.standard_normal((4, 3))
+    p = rng.standard_normal((4, 5, 3))  # a set of 5 points per transform
     assert_close(group.act(group.compose(A, B), p), group.act(A, group.act(B, p)), atol=1e-9 * np.abs(A).max() ** 2)
+    assert_close(group.act(A[0], p[0]), group.act(A, p)[0], atol=0)  # one transform, one set
 
 
 def test_sim3_conversions_round_trip():
@@ -169,7 +170,7 @@ def test_sim3_conversions_round_trip():
     assert_close(sim3.rotation(T), R, atol=1e-14)
     assert_close(sim3.translation(T), t, atol=0)
     assert_close(sim3.scale(T), s, atol=1e-12 * s.max())
-    assert_close(sim3.act(T, np.zeros(3)), t, atol=0)
+    assert_close(sim3.act(T, np.zeros((5, 1, 3)))[:, 0], t, atol=0)
     np.testing.assert_allclose(sim3.identity((2,)), np.broadcast_to(np.eye(4), (2, 4, 4)))
 
 

@@ -15,10 +15,10 @@ from runtime.stream.frames import (
     level_rotation,
     parse_mounting,
     quat_wxyz,
-    rigid,
     roll_pitch_from_accel,
 )
 from vista_edge.errors import ConfigError
+from vista_edge.geometry.se3 import from_rotation_translation as rigid
 
 angles = st.floats(-1.2, 1.2)
 

@@ -8,9 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from runtime.stream.frames import rigid
 from runtime.stream.pose_stream import LOST_POSITION_VAR, Event, PoseStream, StreamParams, pose_jump
 from runtime.tracking.anchor import TrackResult
+from vista_edge.geometry.se3 import from_rotation_translation as rigid
 
 FRAME_NS = 33_333_333
 GOOD = TrackResult(3, np.eye(4), 200, 180, 90, 0.5, 2.0, 5.0, 250.0)

@@ -11,8 +11,9 @@ from scipy.spatial.transform import Rotation
 from runtime.outputs.ros2_bag import QueuedBag
 from runtime.outputs.ros_frames import MapFrame, base_T_camera, flu_covariance, flu_pose
 from runtime.outputs.ros_live import LiveRos, StampClock
-from runtime.stream.frames import LocalFrame, parse_mounting, rigid
+from runtime.stream.frames import LocalFrame, parse_mounting
 from runtime.stream.sample import PoseSample
+from vista_edge.geometry.se3 import from_rotation_translation as rigid
 
 
 def test_flu_is_frd_turned_about_x() -> None:

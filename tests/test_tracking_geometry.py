@@ -8,13 +8,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from runtime.stream.frames import invert_rigid
 from runtime.tracking.alignment import Alignment, AnchorSample, chordal_mean, depth_ratio
 from runtime.tracking.camera import ViewMapping
 from runtime.tracking.initialisation import two_view_start
 from runtime.tracking.local_map import Keyframe, LocalMap
 from runtime.tracking.pnp import project, solve_pnp
 from runtime.tracking.triangulation import triangulate
+from vista_edge.geometry.se3 import inverse as invert_rigid
 
 K = np.array([[262.5, 0.0, 159.5], [0.0, 262.5, 119.5], [0.0, 0.0, 1.0]])
 

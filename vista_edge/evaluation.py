@@ -14,6 +14,7 @@ from typing import Literal
 import numpy as np
 
 from vista_edge.errors import InputError
+from vista_edge.geometry import so3
 from vista_edge.trajectory import Trajectory
 
 AlignMode = Literal["sim3", "se3", "none"]
@@ -146,17 +147,13 @@ def umeyama(src_xyz: np.ndarray, dst_xyz: np.ndarray, *, with_scale: bool) -> Al
     centred_dst = dst_xyz - mean_dst
     variance_src = np.sum(centred_src**2) / len(src_xyz)
     covariance = centred_dst.T @ centred_src / len(src_xyz)
-    u, d, vt = np.linalg.svd(covariance)
-    if np.count_nonzero(d > np.finfo(d.dtype).eps) < 2:
+    rotation, signed = so3.polar(covariance)  # U diag(1, 1, ±1) Vᵀ, the reflection fix of eq. 43
+    if np.count_nonzero(np.abs(signed) > np.finfo(signed.dtype).eps) < 2:
         raise InputError(
             f"cannot align {len(src_xyz)} matched positions: they are (nearly) collinear or identical; "
             "use --align none or a longer trajectory"
         )
-    signs = np.ones(3)
-    if np.linalg.det(u) * np.linalg.det(vt) < 0.0:
-        signs[2] = -1.0
-    rotation = (u * signs) @ vt
-    scale = float(np.sum(d * signs) / variance_src) if with_scale else 1.0
+    scale = float(np.sum(signed) / variance_src) if with_scale else 1.0
     translation = mean_dst - scale * rotation @ mean_src
     return Alignment(rotation, translation, scale)
 

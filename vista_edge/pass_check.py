@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vista_edge.geometry import se3, sim3, so3
+
 
 @dataclass(frozen=True)
 class OdometryPose:
@@ -47,10 +49,6 @@ class Verdict:
     agrees: bool
     pose_ij: np.ndarray | None = None
     rotation_deg: float = 0.0
-
-
-def _angle_deg(R: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
 
 
 class PassCheck:
@@ -79,8 +77,7 @@ class PassCheck:
         if a is None or b is None or a.session != b.session:
             return Verdict(True)
         odometry_ij = b.cam_T_world @ np.linalg.inv(a.cam_T_world)  # camera i in camera j, odometry units
-        pass_R = pose_ij[:3, :3] / np.cbrt(np.linalg.det(pose_ij[:3, :3]))
-        rotation = _angle_deg(pass_R @ odometry_ij[:3, :3].T)
+        rotation = float(np.degrees(so3.angle(sim3.rotation(pose_ij) @ odometry_ij[:3, :3].T)))
         contradicts = rotation > self.params.max_rotation_deg
         baseline = np.linalg.norm(odometry_ij[:3, 3])
         if not contradicts and baseline > self.params.min_baseline_ratio * a.median_depth:
@@ -92,9 +89,7 @@ class PassCheck:
         self.contradicted += 1
         valid = np.isfinite(depth_i) & (depth_i > 0)
         units = float(np.median(depth_i[valid])) / a.median_depth if valid.any() and a.median_depth > 0 else 1.0
-        replacement = np.eye(4)
-        replacement[:3, :3] = odometry_ij[:3, :3]
-        replacement[:3, 3] = odometry_ij[:3, 3] * units
+        replacement = se3.from_rotation_translation(odometry_ij[:3, :3], odometry_ij[:3, 3] * units)
         if i - j == 1:
             self.placed.add(i)
         return Verdict(False, replacement, rotation)

@@ -27,6 +27,7 @@ from runtime.stream.sample import PoseSample, PoseSink
 from runtime.stream.scale import MetricScale, range_ratio
 from runtime.tracking.anchor import KeyframeAnchor, TrackResult, transform_pose
 from runtime.tracking.live_tracker import LiveTracker
+from vista_edge.geometry import sim3
 
 if TYPE_CHECKING:  # the MAVLink extra is optional: a run without a flight controller never imports it
     from runtime.outputs.mavlink import FlightControllerState
@@ -182,7 +183,7 @@ class LiveLoop:
         if state.range_down_m is None or state.range_ns is None:
             return
         if abs(time.monotonic_ns() - state.range_ns) < RANGE_MAX_AGE_NS:
-            scale = float(np.cbrt(np.linalg.det(anchor.world_T_cam[:3, :3])))
+            scale = float(sim3.scale(anchor.world_T_cam))
             self.metric.add_ratio(range_ratio(state.range_down_m, anchor.depth * scale))
 
     def _level(self, frame: Frame) -> np.ndarray:

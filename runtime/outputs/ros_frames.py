@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.stream.frames import LocalFrame, Mounting, invert_rigid
-from vista_edge.mapping import split_sim3
+from runtime.stream.frames import LocalFrame, Mounting
+from vista_edge.geometry import se3, sim3
 
 MAP = "map"
 ODOM = "odom"
@@ -51,23 +51,18 @@ class MapFrame:
     def __init__(self, local: LocalFrame, metric_scale: float) -> None:
         self.local = local
         self.scale = metric_scale
-        world_T_body0 = local.world_T_cam0.copy()
-        world_T_body0[:3, 3] *= metric_scale
-        world_T_body0 = world_T_body0 @ local.mounting.cam_T_body
-        level = np.eye(4)
-        level[:3, :3] = local.local_R_body0
-        self.map_T_world = _FLU_T_FRD @ level @ invert_rigid(world_T_body0)  # applies to metric world points
+        self.map_T_world = _FLU_T_FRD @ local.local_T_world(metric_scale)  # applies to metric world points
 
     def base_pose(self, world_T_cam_sim3: np.ndarray) -> np.ndarray:
         """`map_T_base_link` of a camera whose Sim(3) pose is `world_T_cam_sim3` (its scale dropped)."""
-        return flu_pose(self.local.local_T_body(split_sim3(world_T_cam_sim3)[0], self.scale))
+        return flu_pose(self.local.local_T_body(sim3.split(world_T_cam_sim3)[0], self.scale))
 
     def points(self, points_world: np.ndarray) -> np.ndarray:
         """(M, 3) world points (world units) -> (M, 3) float32 in `map` (metres when the scale is metric)."""
         metric = np.asarray(points_world, dtype=np.float64) * self.scale
-        return (metric @ self.map_T_world[:3, :3].T + self.map_T_world[:3, 3]).astype(np.float32)
+        return se3.act(self.map_T_world, metric).astype(np.float32)
 
 
 def recorded_map(mounting: Mounting, world_T_cam0_sim3: np.ndarray) -> MapFrame:
     """The map of a recorded run: the first keyframe's body, unlevelled, SLAM units."""
-    return MapFrame(LocalFrame(mounting, split_sim3(world_T_cam0_sim3)[0], np.eye(3)), 1.0)
+    return MapFrame(LocalFrame(mounting, sim3.split(world_T_cam0_sim3)[0], np.eye(3)), 1.0)

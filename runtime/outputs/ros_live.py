@@ -47,8 +47,9 @@ from runtime.outputs.ros_messages import (
     TF_TOPIC,
     RosMessages,
 )
-from runtime.stream.frames import LocalFrame, Mounting, rigid
+from runtime.stream.frames import LocalFrame, Mounting
 from runtime.stream.sample import PoseSample
+from vista_edge.geometry import se3
 
 ANGULAR_VELOCITY_VAR = 1.0  # (rad/s)^2: the stream does not estimate it; large enough not to be trusted
 KNOWN_STAMPS = 4096  # capture -> recording stamps remembered (an anchor's frame is at most seconds old)
@@ -80,7 +81,9 @@ class StampClock:
 def sample_pose(sample: PoseSample) -> np.ndarray:
     """`local_T_body` (FRD) of a sample."""
     w, x, y, z = sample.quat_wxyz_local_body
-    return rigid(Rotation.from_quat([x, y, z, w]).as_matrix(), np.asarray(sample.position_local, dtype=np.float64))
+    return se3.from_rotation_translation(
+        Rotation.from_quat([x, y, z, w]).as_matrix(), np.asarray(sample.position_local, dtype=np.float64)
+    )
 
 
 class LiveRos:

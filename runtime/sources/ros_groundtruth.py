@@ -17,6 +17,7 @@ from scipy.spatial.transform import Rotation
 from runtime.sources.ros_images import stamp_ns
 from runtime.sources.rosbag import describe, open_reader, topics
 from vista_edge.errors import InputError
+from vista_edge.geometry import se3
 from vista_edge.trajectory import Trajectory
 
 POSE = "geometry_msgs/msg/PoseStamped"
@@ -101,7 +102,5 @@ def _trajectory(rows: list[tuple[int, Any]], msgtype: str, topic: str, bag: Path
     quat_xyzw = np.array([[q.x, q.y, q.z, q.w] for _, q in parts], dtype=np.float64)
     if not np.all(np.isfinite(xyz)) or not np.all(np.linalg.norm(quat_xyzw, axis=1) > 0.5):
         raise InputError(f"--groundtruth-topic {topic}: a pose in {bag} is not finite or has a zero quaternion")
-    poses = np.tile(np.eye(4), (len(kept), 1, 1))
-    poses[:, :3, :3] = Rotation.from_quat(quat_xyzw).as_matrix()
-    poses[:, :3, 3] = xyz
+    poses = se3.from_rotation_translation(Rotation.from_quat(quat_xyzw).as_matrix(), xyz)
     return Trajectory(np.array([stamp for stamp, _ in kept], dtype=np.float64) * 1e-9, poses)

@@ -16,6 +16,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from vista_edge.errors import ConfigError
+from vista_edge.geometry import se3
 
 # Columns are the camera axes (x right, y down, z forward) written in body FRD coordinates.
 BODY_R_CAM_FORWARD = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -48,13 +49,11 @@ class Mounting:
 
     @property
     def body_T_cam(self) -> np.ndarray:
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = self.body_R_cam, self.body_t_cam
-        return T
+        return se3.from_rotation_translation(self.body_R_cam, self.body_t_cam)
 
     @property
     def cam_T_body(self) -> np.ndarray:
-        return invert_rigid(self.body_T_cam)
+        return se3.inverse(self.body_T_cam)
 
 
 def parse_mounting(text: str, lever_arm: str = "0,0,0") -> Mounting:
@@ -69,19 +68,6 @@ def parse_mounting(text: str, lever_arm: str = "0,0,0") -> Mounting:
     roll, pitch, yaw = _floats(text, 3, "--camera-mount", "0,-30,0")
     tilt = Rotation.from_euler("ZYX", [yaw, pitch, roll], degrees=True).as_matrix()
     return Mounting(tilt @ BODY_R_CAM_FORWARD, arm)
-
-
-def invert_rigid(T: np.ndarray) -> np.ndarray:
-    R, t = T[:3, :3], T[:3, 3]
-    out = np.eye(4)
-    out[:3, :3], out[:3, 3] = R.T, -R.T @ t
-    return out
-
-
-def rigid(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, t
-    return T
 
 
 def level_rotation(roll_rad: float, pitch_rad: float) -> np.ndarray:
@@ -111,9 +97,12 @@ class LocalFrame:
     def local_T_body(self, world_T_cam: np.ndarray, metric_scale: float) -> np.ndarray:
         """SE(3) camera pose in SLAM world units -> SE(3) body pose in the local frame, metres."""
         world_T_body = _scaled(world_T_cam, metric_scale) @ self.mounting.cam_T_body
+        return self.local_T_world(metric_scale) @ world_T_body
+
+    def local_T_world(self, metric_scale: float) -> np.ndarray:
+        """The local frame's pose of the SLAM world, world points scaled to metres first."""
         world_T_body0 = _scaled(self.world_T_cam0, metric_scale) @ self.mounting.cam_T_body
-        local_T_world = rigid(self.local_R_body0, np.zeros(3)) @ invert_rigid(world_T_body0)
-        return local_T_world @ world_T_body
+        return se3.from_rotation_translation(self.local_R_body0, np.zeros(3)) @ se3.inverse(world_T_body0)
 
 
 def _scaled(world_T_cam: np.ndarray, metric_scale: float) -> np.ndarray:

@@ -30,7 +30,7 @@ import numpy as np
 from runtime.stream.frames import quat_wxyz
 from runtime.stream.sample import QUALITY_LOST, PoseSample
 from runtime.tracking.anchor import TrackResult
-from vista_edge.geometry import so3
+from vista_edge.geometry import se3, so3
 
 LOST_POSITION_VAR = 100.0  # m^2: "do not fuse" without breaking consumers that reject NaN
 LOST_ROTATION_VAR = 1.0  # rad^2
@@ -72,14 +72,11 @@ class Offset:
     rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
 
     def apply(self, raw: np.ndarray) -> np.ndarray:
-        out = np.eye(4)
-        out[:3, :3] = self.rotation @ raw[:3, :3]
-        out[:3, 3] = raw[:3, 3] + self.position
-        return out
+        return se3.from_rotation_translation(self.rotation @ raw[:3, :3], raw[:3, 3] + self.position)
 
     def size(self) -> tuple[float, float]:
         """(metres, degrees)."""
-        return float(np.linalg.norm(self.position)), float(np.degrees(np.linalg.norm(so3.log(self.rotation))))
+        return float(np.linalg.norm(self.position)), float(np.degrees(so3.angle(self.rotation)))
 
 
 def _shrink(vector: np.ndarray, keep: float, max_step: float) -> np.ndarray:
@@ -93,7 +90,7 @@ def _shrink(vector: np.ndarray, keep: float, max_step: float) -> np.ndarray:
 def pose_jump(new: np.ndarray, old: np.ndarray) -> tuple[float, float]:
     """(metres, degrees) between two poses of the same instant."""
     metres = float(np.linalg.norm(new[:3, 3] - old[:3, 3]))
-    return metres, float(np.degrees(np.linalg.norm(so3.log(new[:3, :3] @ old[:3, :3].T))))
+    return metres, float(np.degrees(so3.angle(new[:3, :3] @ old[:3, :3].T)))
 
 
 def pose_covariance(track: TrackResult, metric_scale: float, params: StreamParams) -> np.ndarray:

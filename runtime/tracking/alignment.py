@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from runtime.stream.frames import invert_rigid
+from vista_edge.geometry import se3, sim3, so3
 
 
 @dataclass(frozen=True)
@@ -43,9 +43,7 @@ def depth_ratio(world_depth: np.ndarray, vo_depth: np.ndarray, min_points: int =
 
 def chordal_mean(rotations: np.ndarray) -> np.ndarray:
     """The rotation nearest to the mean of (N, 3, 3) rotations (Frobenius norm)."""
-    u, _, vt = np.linalg.svd(rotations.sum(axis=0))
-    fix = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
-    return u @ fix @ vt
+    return so3.project(rotations.sum(axis=0))
 
 
 class Alignment:
@@ -86,16 +84,11 @@ class Alignment:
             return None
         samples = list(self._samples)
         scale = float(np.median([s.ratio for s in samples]))
-        world_R_cam = []
-        for s in samples:
-            sR = s.world_T_cam[:3, :3]
-            world_R_cam.append(sR / np.cbrt(np.linalg.det(sR)))
+        world_R_cam = [sim3.rotation(s.world_T_cam) for s in samples]
         world_R_vo = chordal_mean(
             np.stack([R @ s.vo_cam_T_world[:3, :3] for R, s in zip(world_R_cam, samples, strict=True)])
         )
-        vo_centres = np.stack([invert_rigid(s.vo_cam_T_world)[:3, 3] for s in samples])
+        vo_centres = np.stack([se3.inverse(s.vo_cam_T_world)[:3, 3] for s in samples])
         world_centres = np.stack([s.world_T_cam[:3, 3] for s in samples])
         translation = np.mean(world_centres - scale * vo_centres @ world_R_vo.T, axis=0)
-        out = np.eye(4)
-        out[:3, :3], out[:3, 3] = scale * world_R_vo, translation
-        return out
+        return sim3.from_rotation_translation_scale(world_R_vo, translation, scale)

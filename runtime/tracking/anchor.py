@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from runtime.stream.frames import rigid
 from vista_edge.frontend import IMAGE_SIZE
+from vista_edge.geometry import camera, se3, sim3
 
 
 @dataclass(frozen=True)
@@ -94,16 +94,10 @@ def implausible_intrinsics(K: np.ndarray) -> str | None:
     return None
 
 
-def split_sim3(world_T: np.ndarray) -> tuple[np.ndarray, float]:
-    """Sim(3) -> (SE(3), scale)."""
-    scale = float(np.cbrt(np.linalg.det(world_T[:3, :3])))
-    return rigid(world_T[:3, :3] / scale, world_T[:3, 3]), scale
-
-
 def transform_pose(correction: np.ndarray, world_T_cam: np.ndarray) -> np.ndarray:
     """A rigid camera pose carried by a Sim(3) world correction: its centre mapped, its axes rotated."""
-    rotation, scale = split_sim3(correction)
-    return rigid(
+    rotation, scale = sim3.split(correction)
+    return se3.from_rotation_translation(
         rotation[:3, :3] @ world_T_cam[:3, :3], scale * rotation[:3, :3] @ world_T_cam[:3, 3] + correction[:3, 3]
     )
 
@@ -120,10 +114,8 @@ def lift(anchor: KeyframeAnchor, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray
     """Keyframe pixels (N, 2) -> points (N, 3) in its camera frame (pass units) and confidences (N,)."""
     rows, cols = pixels(uv)
     z = anchor.depth[rows, cols].astype(np.float64)
-    fx, fy, cx, cy = anchor.K[0, 0], anchor.K[1, 1], anchor.K[0, 2], anchor.K[1, 2]
     # The depth belongs to integer pixel indices (the pass's convention), so lift those.
-    points = np.stack([(cols - cx) / fx * z, (rows - cy) / fy * z, z], axis=1)
-    return points, anchor.conf[rows, cols].astype(np.float64)
+    return camera.backproject(cols, rows, z, anchor.K), anchor.conf[rows, cols].astype(np.float64)
 
 
 def pixels(uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -25,13 +25,13 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from runtime.stream.frames import invert_rigid
 from runtime.tracking.alignment import Alignment, AnchorSample, depth_ratio
 from runtime.tracking.anchor import KeyframeAnchor, TrackResult, implausible_intrinsics, transform_pose, valid_mask
 from runtime.tracking.camera import ViewMapping
 from runtime.tracking.odometry import Odometry
 from runtime.tracking.odometry_types import FrameRecord, OdometryParams
 from vista_edge.frontend import IMAGE_SIZE
+from vista_edge.geometry import se3, sim3
 from vista_edge.pass_check import OdometryPose
 
 
@@ -98,7 +98,7 @@ class LiveTracker:
         if record is None:
             return
         view_depth = self._depth_at(anchor, record)
-        pass_scale = float(np.cbrt(np.linalg.det(anchor.world_T_cam[:3, :3])))
+        pass_scale = float(sim3.scale(anchor.world_T_cam))
         world_depth = view_depth * pass_scale
         aligned = self.alignment.world_T_vo is not None and self.alignment.session() == vo.session
         unreachable = record.cam_T_world is None or record.session != vo.session
@@ -126,7 +126,7 @@ class LiveTracker:
         """An odometry pose in the SLAM world (None before the session is aligned)."""
         if self.alignment.world_T_vo is None:
             return None
-        return transform_pose(self.alignment.world_T_vo, invert_rigid(cam_T_world))
+        return transform_pose(self.alignment.world_T_vo, se3.inverse(cam_T_world))
 
     def odometry_pose(self) -> OdometryPose | None:
         """The odometry's pose of the newest frame, for the keyframe process's pass check (None while lost)."""
@@ -178,7 +178,7 @@ class LiveTracker:
         if pose is None:
             nan = float("nan")
             return TrackResult(keyframe_id, None, tracked, inliers, -1, nan, nan, nan, nan)
-        scale = float(np.cbrt(np.linalg.det(self.alignment.world_T_vo[:3, :3])))
+        scale = float(sim3.scale(self.alignment.world_T_vo))
         quality = int(
             np.clip(round(100 * inliers / max(tracked, 1) * min(1.0, inliers / self.params.good_inliers)), 1, 100)
         )

@@ -28,7 +28,6 @@ from dataclasses import replace
 
 import numpy as np
 
-from runtime.stream.frames import invert_rigid
 from runtime.tracking.bundle_adjustment import BundleProblem, bundle_adjust
 from runtime.tracking.initialisation import two_view_start
 from runtime.tracking.local_map import Keyframe, LocalMap
@@ -37,6 +36,7 @@ from runtime.tracking.pnp import project, solve_pnp
 from runtime.tracking.relocalisation import Relocaliser
 from runtime.tracking.tracks import Tracker2D, Tracks
 from runtime.tracking.triangulation import triangulate_tracks
+from vista_edge.geometry import camera, se3
 from vista_edge.stage_timer import StageTimer
 
 
@@ -211,8 +211,8 @@ class Odometry:
         ready = ~has & seen_twice
         if not ready.any():
             return local
-        rays = np.column_stack([self._tracks.uv[ready], np.ones(int(ready.sum()))]) @ np.linalg.inv(self.K).T
-        world = (rays * median - pose[:3, 3]) @ pose[:3, :3]
+        uv = self._tracks.uv[ready]
+        world = (camera.backproject(uv[:, 0], uv[:, 1], median, self.K) - pose[:3, 3]) @ pose[:3, :3]
         return local.with_points(self._tracks.ids[ready], world, np.ones(int(ready.sum()), bool))
 
     # -- starting and recovering ---------------------------------------------------------------
@@ -251,8 +251,7 @@ class Odometry:
         ok = np.isfinite(depth) & (depth > 0) & np.isin(record.ids, self._tracks.ids)
         if ok.sum() < self.params.pnp.min_inliers * 2:
             return False
-        rays = np.column_stack([record.uv[ok], np.ones(int(ok.sum()))]) @ np.linalg.inv(self.K).T
-        points = rays * depth[ok, None]
+        points = camera.backproject(record.uv[ok, 0], record.uv[ok, 1], depth[ok], self.K)
         first = Keyframe(self.keyframes_made, record.capture_ns, np.eye(4), record.ids, record.uv)
         local = LocalMap.start((first,), record.ids[ok], points)
         has, row = local.lookup(self._tracks.ids)
@@ -278,9 +277,8 @@ class Odometry:
         ok = np.isfinite(depth) & (depth > 0) & (~has | weak) & np.isin(record.ids, self._tracks.ids)
         if not ok.any():
             return 0
-        rays = np.column_stack([record.uv[ok], np.ones(int(ok.sum()))]) @ np.linalg.inv(self.K).T
-        world_T_cam = invert_rigid(record.cam_T_world)
-        world = (rays * depth[ok, None]) @ world_T_cam[:3, :3].T + world_T_cam[:3, 3]
+        points = camera.backproject(record.uv[ok, 0], record.uv[ok, 1], depth[ok], self.K)
+        world = se3.act(se3.inverse(record.cam_T_world), points)
         self.map = self.map.with_points(record.ids[ok], world)
         return int(ok.sum())
 

@@ -7,13 +7,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from runtime.stream.frames import invert_rigid
 from runtime.tracking.bundle_adjustment import BundleParams
 from runtime.tracking.initialisation import InitParams
 from runtime.tracking.pnp import PnpParams
 from runtime.tracking.tracks import TrackParams
 from runtime.tracking.triangulation import TriangulationParams
-from vista_edge.geometry import so3
+from vista_edge.geometry import se3, so3
 
 MAX_EXTRAPOLATION = 10.0  # frames' worth of constant-velocity prediction across a gap
 
@@ -74,8 +73,6 @@ def constant_velocity(motion: Sequence[tuple[int, np.ndarray]], capture_ns: int)
     if t1 <= t0 or capture_ns <= t1:
         return pose1
     ratio = min((capture_ns - t1) / (t1 - t0), MAX_EXTRAPOLATION)
-    delta = pose1 @ invert_rigid(pose0)  # camera motion t0 -> t1, in the camera frame
-    step = np.eye(4)
-    step[:3, :3] = so3.exp(so3.log(delta[:3, :3]) * ratio)
-    step[:3, 3] = delta[:3, 3] * ratio
+    delta = pose1 @ se3.inverse(pose0)  # camera motion t0 -> t1, in the camera frame
+    step = se3.from_rotation_translation(so3.exp(so3.log(delta[:3, :3]) * ratio), delta[:3, 3] * ratio)
     return step @ pose1

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from runtime.stream.frames import invert_rigid
+from vista_edge.geometry import se3
 
 
 @dataclass(frozen=True)
@@ -34,7 +34,7 @@ class PnpSolution:
 
 def project(cam_T_world: np.ndarray, world: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pixels (N, 2) and depths (N,) of world points in a camera."""
-    cam = world @ cam_T_world[:3, :3].T + cam_T_world[:3, 3]
+    cam = se3.act(cam_T_world, world)
     z = cam[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         uv = np.stack([K[0, 0] * cam[:, 0] / z + K[0, 2], K[1, 1] * cam[:, 1] / z + K[1, 2]], axis=1)
@@ -71,8 +71,7 @@ def solve_pnp(
         return lost
     index = index.ravel()
     rvec, tvec = cv2.solvePnPRefineLM(world[index], uv[index], K, None, rvec, tvec)
-    cam_T_world = np.eye(4)
-    cam_T_world[:3, :3], cam_T_world[:3, 3] = cv2.Rodrigues(rvec)[0], tvec.ravel()
+    cam_T_world = se3.from_rotation_translation(cv2.Rodrigues(rvec)[0], tvec.ravel())
     if not np.all(np.isfinite(cam_T_world)):
         return lost
     projected, depth = project(cam_T_world, world, K)
@@ -89,4 +88,4 @@ def solve_pnp(
 
 def world_T_cam(solution: PnpSolution) -> np.ndarray:
     """The solution as a camera pose in the world (the stream's convention)."""
-    return invert_rigid(solution.cam_T_world)
+    return se3.inverse(solution.cam_T_world)

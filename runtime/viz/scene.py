@@ -23,6 +23,8 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from runtime.viz.events import Event, FrameView, KeyframeView, LoopEdges, MapPoses, Restart
+from vista_edge.geometry import sim3
+from vista_edge.pointcloud import thinned_points
 from vista_edge.preprocess import crop_resize
 
 FULL_STEP = 2  # pixel grid of a full keyframe cloud (every 2nd pixel each way: <= 12 544 points)
@@ -64,23 +66,8 @@ def quality_rgb(quality: np.ndarray) -> np.ndarray:
 def cloud(view: KeyframeView, step: int, conf_thres: float) -> tuple[np.ndarray, np.ndarray]:
     """Points (M, 3) float32 in the keyframe's camera frame (pass units) and colours (M, 3) uint8:
     valid depth with confidence above `conf_thres` on a `step` pixel grid (official K^-1 [u, v, 1] z)."""
-    depth = np.asarray(view.depth)[::step, ::step]
-    conf = np.asarray(view.conf)[::step, ::step]
-    v, u = np.mgrid[0 : view.depth.shape[0] : step, 0 : view.depth.shape[1] : step]
-    keep = np.isfinite(depth) & (depth > 0) & (conf > conf_thres)
-    z = depth[keep].astype(np.float64)
-    K = view.K
-    points = np.stack([(u[keep] - K[0, 2]) / K[0, 0] * z, (v[keep] - K[1, 2]) / K[1, 1] * z, z], axis=1)
-    colors = np.asarray(view.colors)[::step, ::step][keep]
-    if colors.ndim == 1:
-        colors = np.repeat(colors[:, None], 3, axis=1)
-    return points.astype(np.float32), colors.astype(np.uint8)
-
-
-def sim3_parts(world_T: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """Sim(3) -> (translation, rotation, scale)."""
-    scale = float(np.cbrt(np.linalg.det(world_T[:3, :3])))
-    return world_T[:3, 3], world_T[:3, :3] / scale, scale
+    points, colors = thinned_points(view.depth, view.conf, view.K, view.colors, conf_thres, step)
+    return points.astype(np.float32), colors
 
 
 class RerunScene:
@@ -190,9 +177,10 @@ class RerunScene:
         self._log_map()
 
     def _log_pose(self, keyframe_id: int) -> None:
-        translation, rotation, scale = sim3_parts(self._poses[keyframe_id])
+        pose, scale = sim3.split(self._poses[keyframe_id])
         self.stream.log(
-            f"world/keyframes/{keyframe_id}", rr.Transform3D(translation=translation, mat3x3=rotation, scale=scale)
+            f"world/keyframes/{keyframe_id}",
+            rr.Transform3D(translation=pose[:3, 3], mat3x3=pose[:3, :3], scale=float(scale)),
         )
 
     def _log_map(self) -> None:

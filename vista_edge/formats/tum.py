@@ -15,6 +15,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from vista_edge.errors import InputError, OutputError
+from vista_edge.geometry import se3
 from vista_edge.trajectory import Trajectory
 
 TUM_LAYOUT = "'timestamp tx ty tz qx qy qz qw'"
@@ -75,9 +76,7 @@ def _parse(lines: Iterable[str], name: str) -> Trajectory:
         raise InputError(f"{name} holds no poses: expected lines {TUM_LAYOUT}")
     table = np.asarray(rows, dtype=np.float64)
     _check_rows(table, line_numbers, name)
-    world_T_cam = np.tile(np.eye(4), (len(table), 1, 1))
-    world_T_cam[:, :3, :3] = Rotation.from_quat(table[:, 4:8]).as_matrix()
-    world_T_cam[:, :3, 3] = table[:, 1:4]
+    world_T_cam = se3.from_rotation_translation(Rotation.from_quat(table[:, 4:8]).as_matrix(), table[:, 1:4])
     return Trajectory(table[:, 0], world_T_cam)
 
 

@@ -17,5 +17,5 @@ def backproject(u: np.ndarray, v: np.ndarray, z: np.ndarray, K: np.ndarray) -> n
     network's point clouds match it to the bit; float64 (K is read as float64).
     """
     K = np.asarray(K, dtype=np.float64)
-    z = np.asarray(z)
-    return np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], axis=-1)
+    x, y = (u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z
+    return np.stack(np.broadcast_arrays(x, y, z), axis=-1).astype(np.float64, copy=False)

@@ -21,7 +21,7 @@ def from_rotation_translation(R: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def inverse(T: np.ndarray) -> np.ndarray:
-    """[[Rᵀ, -Rᵀ t], [0, 1]] (b_T_a from a_T_b)."""
-    T = np.asarray(T, dtype=float)
+    """[[Rᵀ, -Rᵀ t], [0, 1]] (b_T_a from a_T_b), computed in T's dtype."""
+    T = np.asarray(T)
     R_inv = np.swapaxes(T[..., :3, :3], -1, -2)
     return from_rotation_translation(R_inv, (-R_inv @ T[..., :3, 3, None])[..., 0])

@@ -84,6 +84,11 @@ def _log_near_pi(R: np.ndarray, v: np.ndarray, cos_t: np.ndarray, theta: np.ndar
     return theta[..., None] * sign * axis
 
 
+def angle(R: np.ndarray) -> np.ndarray:
+    """Rotation angle θ = ‖log R‖ ∈ [0, π] (...): accurate near 0, where arccos((tr R - 1)/2) is not."""
+    return np.linalg.norm(log(R), axis=-1)
+
+
 def inverse(R: np.ndarray) -> np.ndarray:
     """R⁻¹ = Rᵀ."""
     return np.swapaxes(R, -1, -2)

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vista_edge.geometry import so3
+from vista_edge.geometry import sim3, so3
 
 #: Below this many neighbour-pair samples the thresholds are not trusted yet: nothing is left out.
 MIN_SAMPLES = 20
@@ -38,16 +38,9 @@ MIN_SAMPLES = 20
 MAX_CLIQUE_PASSES = 10
 
 
-def rotation_of(world_T_cam: np.ndarray) -> np.ndarray:
-    """The rotation of a Sim(3) matrix [[sR, t], [0, 1]]."""
-    linear = world_T_cam[:3, :3]
-    return linear / np.cbrt(np.linalg.det(linear))
-
-
 def disagreement(pose_a: np.ndarray, pose_b: np.ndarray, depth: float) -> tuple[float, float]:
     """(rotation angle rad, centre distance / depth) between two Sim(3) placements of one camera."""
-    relative = rotation_of(pose_a) @ rotation_of(pose_b).T
-    angle = float(np.linalg.norm(so3.log(relative)))
+    angle = float(so3.angle(sim3.rotation(pose_a) @ sim3.rotation(pose_b).T))
     return angle, float(np.linalg.norm(pose_a[:3, 3] - pose_b[:3, 3])) / max(depth, 1e-12)
 
 
@@ -167,12 +160,12 @@ class LoopGate:
 
     def _agrees_with_odometry(self, loop: LoopCandidate) -> bool:
         moved = loop.correction[:3, :3] @ loop.centre + loop.correction[:3, 3] - loop.centre
-        rotation = float(np.linalg.norm(so3.log(rotation_of(loop.correction))))
+        rotation = float(so3.angle(sim3.rotation(loop.correction)))
         return self.thresholds.agree(rotation, float(np.linalg.norm(moved)) / loop.depth, loop=True)
 
     def _pairwise(self, a: LoopCandidate, b: LoopCandidate) -> bool:
         """Both corrections move a's camera to the same place with the same rotation."""
-        rotation = float(np.linalg.norm(so3.log(rotation_of(a.correction) @ rotation_of(b.correction).T)))
+        rotation = float(so3.angle(sim3.rotation(a.correction) @ sim3.rotation(b.correction).T))
         moved_a = a.correction[:3, :3] @ a.centre + a.correction[:3, 3]
         moved_b = b.correction[:3, :3] @ a.centre + b.correction[:3, 3]
         depth = 0.5 * (a.depth + b.depth)
