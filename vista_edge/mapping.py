@@ -22,7 +22,6 @@ import numpy as np
 
 from vista_edge.frontend import PairResult
 from vista_edge.geometry import sim3
-from vista_edge.geometry.sim3 import split as split_sim3  # noqa: F401 (slam.py imports it from here)
 from vista_edge.spill import Spilled, resolve
 
 MIN_WEIGHT = 1e-6
@@ -86,6 +85,12 @@ class ViewRecord:
 
     def best_maps(self) -> NodeMaps | None:
         return resolve(self.best)
+
+
+def split_sim3(world_T_node: np.ndarray) -> tuple[np.ndarray, float]:
+    """`sim3.split` with the scale as a Python float: a weak scalar, so float32 maps scaled by it stay float32."""
+    pose, scale = sim3.split(world_T_node)
+    return pose, float(scale)
 
 
 def depth_scale(
