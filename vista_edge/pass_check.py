@@ -76,7 +76,7 @@ class PassCheck:
         a, b = self._views.get(i), self._views.get(j)
         if a is None or b is None or a.session != b.session:
             return Verdict(True)
-        odometry_ij = b.cam_T_world @ np.linalg.inv(a.cam_T_world)  # camera i in camera j, odometry units
+        odometry_ij = b.cam_T_world @ se3.inverse(a.cam_T_world)  # camera i in camera j, odometry units
         rotation = float(np.degrees(so3.angle(sim3.rotation(pose_ij) @ odometry_ij[:3, :3].T)))
         contradicts = rotation > self.params.max_rotation_deg
         baseline = np.linalg.norm(odometry_ij[:3, 3])

@@ -129,7 +129,7 @@ class LiveLoop:
         after = self.tracker.alignment.world_T_vo
         if before is not None and after is not None and events and not track.lost:
             # the pose this frame would have had under the alignment before this frame's keyframes
-            reference = transform_pose(before @ np.linalg.inv(after), track.world_T_cam)
+            reference = transform_pose(before @ sim3.inverse(after), track.world_T_cam)
         # a pass needs overlap: ask early, the next keyframe arrives an anchor's latency later
         urgent = track.lost or self.tracker.overlap() < URGENT_OVERLAP
         self.stats.urgent_frames += int(urgent)

@@ -12,7 +12,7 @@ import numpy as np
 import scipy.linalg
 
 from runtime.tracking.bundle_problem import BundleInputError, BundleResult
-from vista_edge.geometry import so3
+from vista_edge.geometry import se3, so3
 
 _GAUGE_RCOND = 1e-12  # a marginalised block this ill-conditioned means a free gauge or scale
 
@@ -49,7 +49,7 @@ def relative_information(result: BundleResult, a: int, b: int) -> np.ndarray:
         raise BundleInputError(f"cameras ({a}, {b}) are not two distinct indices in 0..{count - 1}")
     if result.fixed[a] and result.fixed[b]:
         raise BundleInputError(f"cameras {a} and {b} are both fixed: their relative pose has no uncertainty")
-    b_T_a = result.cam_T_world[b] @ np.linalg.inv(result.cam_T_world[a])
+    b_T_a = result.cam_T_world[b] @ se3.inverse(result.cam_T_world[a])
     free = np.flatnonzero(~result.fixed)
     index = (6 * free[:, None] + np.arange(6)).ravel()
     info = result.camera_information[np.ix_(index, index)]

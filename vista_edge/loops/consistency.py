@@ -135,7 +135,7 @@ class LoopGate:
 
     def offer(self, i: int, j: int, placement: np.ndarray, current: np.ndarray, depth: float, payload: object) -> list:
         """A loop (i, j): `placement` is i as the loop puts it, `current` i now; returns payloads to add now."""
-        candidate = LoopCandidate(i, j, placement @ np.linalg.inv(current), current[:3, 3].copy(), depth, payload)
+        candidate = LoopCandidate(i, j, placement @ sim3.inverse(current), current[:3, 3].copy(), depth, payload)
         ready = []
         if self._agrees_with_odometry(candidate):
             ready.append(candidate)
