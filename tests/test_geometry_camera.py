@@ -64,3 +64,21 @@ def test_thinned_points_keep_confident_valid_pixels_on_the_grid():
     rows, cols = np.nonzero(np.isin(full[..., 2], points[:, 2]))
     np.testing.assert_array_equal(points, full[rows, cols])
     np.testing.assert_array_equal(rgb[:, 0], grey[rows, cols])
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=seeds)
+def test_rays_are_unit_depth_back_projections_in_the_trackers_bits(seed):
+    rng = np.random.default_rng(seed)
+    K = random_K(rng)
+    uv = rng.uniform(0, 640, (30, 2)).astype(rng.choice([np.float32, np.float64]))
+    rays = camera.rays(uv, K)
+    np.testing.assert_array_equal(rays, np.column_stack([uv, np.ones(len(uv))]) @ np.linalg.inv(K).T)
+    np.testing.assert_allclose(rays, camera.backproject(uv[:, 0], uv[:, 1], 1.0, K), rtol=0, atol=1e-13)
+    assert camera.rays(uv.reshape(5, 6, 2), K).shape == (5, 6, 3)
+
+
+def test_rays_read_the_skew():
+    K = np.array([[200.0, 5.0, 100.0], [0.0, 210.0, 90.0], [0.0, 0.0, 1.0]])
+    uv = np.array([[150.0, 40.0], [3.0, 200.0]])
+    np.testing.assert_allclose(camera.rays(uv, K) @ K.T, np.column_stack([uv, np.ones(2)]), atol=1e-12)

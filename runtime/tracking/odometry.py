@@ -211,8 +211,7 @@ class Odometry:
         ready = ~has & seen_twice
         if not ready.any():
             return local
-        uv = self._tracks.uv[ready]
-        world = (camera.backproject(uv[:, 0], uv[:, 1], median, self.K) - pose[:3, 3]) @ pose[:3, :3]
+        world = (camera.rays(self._tracks.uv[ready], self.K) * median - pose[:3, 3]) @ pose[:3, :3]
         return local.with_points(self._tracks.ids[ready], world, np.ones(int(ready.sum()), bool))
 
     # -- starting and recovering ---------------------------------------------------------------
@@ -251,7 +250,7 @@ class Odometry:
         ok = np.isfinite(depth) & (depth > 0) & np.isin(record.ids, self._tracks.ids)
         if ok.sum() < self.params.pnp.min_inliers * 2:
             return False
-        points = camera.backproject(record.uv[ok, 0], record.uv[ok, 1], depth[ok], self.K)
+        points = camera.rays(record.uv[ok], self.K) * depth[ok, None]
         first = Keyframe(self.keyframes_made, record.capture_ns, np.eye(4), record.ids, record.uv)
         local = LocalMap.start((first,), record.ids[ok], points)
         has, row = local.lookup(self._tracks.ids)
@@ -277,7 +276,7 @@ class Odometry:
         ok = np.isfinite(depth) & (depth > 0) & (~has | weak) & np.isin(record.ids, self._tracks.ids)
         if not ok.any():
             return 0
-        points = camera.backproject(record.uv[ok, 0], record.uv[ok, 1], depth[ok], self.K)
+        points = camera.rays(record.uv[ok], self.K) * depth[ok, None]
         world = se3.act(se3.inverse(record.cam_T_world), points)
         self.map = self.map.with_points(record.ids[ok], world)
         return int(ok.sum())

@@ -1,8 +1,11 @@
-"""The pinhole camera of the network's maps: pixels and depth -> points in the camera frame.
+"""The pinhole camera: pixels and depth -> points in the camera frame, x right, y down, z forward.
 
-K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]; the skew is not read (the network's K has none, nor
-has the tracker's). Depth is z; points are x right, y down, z forward (OpenCV). Pixel (u, v) is
-(column, row) as the official code indexes them (integer indices, not pixel centres).
+Two forms, each kept to the bit of what its users were validated with:
+- `backproject`: the network's depth maps, per axis as the official code writes it
+  (K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], skew not read; pixel (u, v) = (column, row)).
+- `rays`: the tracker's bearing rays K⁻¹ [u, v, 1] for any pinhole K (a skew included), which
+  it scales by depth itself. Rewriting the tracker on `backproject` moves its ATE in the README's
+  latency table (0.018 -> 0.019 m at 12 frames), so it keeps its form.
 """
 
 from __future__ import annotations
@@ -19,3 +22,10 @@ def backproject(u: np.ndarray, v: np.ndarray, z: np.ndarray, K: np.ndarray) -> n
     K = np.asarray(K, dtype=np.float64)
     x, y = (u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z
     return np.stack(np.broadcast_arrays(x, y, z), axis=-1).astype(np.float64, copy=False)
+
+
+def rays(uv: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Bearing rays (..., 3) = K⁻¹ [u, v, 1] of pixels uv (..., 2), z = 1: points at depth d are rays · d."""
+    uv = np.asarray(uv)
+    homogeneous = np.concatenate([uv, np.ones((*uv.shape[:-1], 1))], axis=-1)
+    return homogeneous @ np.linalg.inv(K).T
