@@ -4,8 +4,8 @@ Two forms, each kept to the bit of what its users were validated with:
 - `backproject`: the network's depth maps, per axis as the official code writes it
   (K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], skew not read; pixel (u, v) = (column, row)).
 - `rays`: the tracker's bearing rays K⁻¹ [u, v, 1] for any pinhole K (a skew included), which
-  it scales by depth itself. Rewriting the tracker on `backproject` moves its ATE in the README's
-  latency table (0.018 -> 0.019 m at 12 frames), so it keeps its form.
+  it scales by depth itself. On `backproject` the tracker's poses change beyond rounding (the
+  ATE of `benchmarks/tracking_latency.py` moves in its third decimal), so it keeps its form.
 """
 
 from __future__ import annotations

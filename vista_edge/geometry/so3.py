@@ -115,9 +115,10 @@ def project(M: np.ndarray) -> np.ndarray:
 
 
 def polar(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(project(M), its signed singular values (..., 3)): M ≈ R diag(σ) in the nearest-rotation frame.
+    """(R, σ): R = project(M), and M's singular values (..., 3) with the last signed by R's reflection fix.
 
-    mean(σ) = tr(Rᵀ M)/3 is the scale of the similarity s·R nearest to M.
+    Σσ = tr(Rᵀ M), so mean(σ)·R is the similarity nearest to M (`sim3.nearest`); σ₃ < 0 flags a
+    reflection in M (the Umeyama alignment's sign fix).
     """
     u, singular, vt = np.linalg.svd(M)
     det = np.linalg.det(u @ vt)
