@@ -43,15 +43,9 @@ GTSAM_REPEAT_MAX_VIEWS = 1000
 
 def _umeyama_ate(estimate: np.ndarray, truth: np.ndarray) -> float:
     """RMSE of positions after the best similarity alignment (Umeyama 1991)."""
-    mu_e, mu_t = estimate.mean(0), truth.mean(0)
-    E, T = estimate - mu_e, truth - mu_t
-    U, D, Vt = np.linalg.svd(T.T @ E / len(E))
-    S = np.eye(3)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
-        S[2, 2] = -1
-    R = U @ S @ Vt
-    s = np.trace(np.diag(D) @ S) / (E**2).sum(1).mean()
-    aligned = s * E @ R.T + mu_t
+    from vista_edge.evaluation import umeyama
+
+    aligned = umeyama(estimate, truth, with_scale=True).apply(estimate)
     return float(np.sqrt(((aligned - truth) ** 2).sum(1).mean()))
 
 

@@ -113,6 +113,7 @@ def heading(world_R_body: np.ndarray) -> np.ndarray:
 def segment_errors(records: list[dict], truth: tuple[np.ndarray, np.ndarray]) -> dict[str, np.ndarray]:
     """Position (N, 3), velocity (N, 3) and yaw (N,) errors of one reset-free stretch after its fits."""
     from vista_edge.evaluation import umeyama
+    from vista_edge.geometry import so3
 
     poses, velocity = truth
     index = np.array([r["seq"] for r in records])
@@ -122,8 +123,7 @@ def segment_errors(records: list[dict], truth: tuple[np.ndarray, np.ndarray]) ->
     fit = umeyama(position, poses[index, :3, 3], with_scale=True)
     world_R_est = fit.rotation @ local_R_body
     offset = poses[index, :3, :3] @ np.swapaxes(world_R_est, 1, 2)  # each frame's attitude offset
-    u, _, vt = np.linalg.svd(offset.sum(axis=0))
-    world_R_est = (u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt) @ world_R_est
+    world_R_est = so3.project(offset.sum(axis=0)) @ world_R_est  # the chordal mean of the offsets
     return {
         "index": index,
         "position": fit.apply(position) - poses[index, :3, 3],

@@ -31,6 +31,7 @@ from runtime.sources.recorded import open_tum
 from runtime.stream.frames import parse_mounting
 from runtime.stream.pose_log import PoseLog
 from runtime.stream.scale import MetricScale
+from vista_edge.evaluation import umeyama
 from vista_edge.slam import SchedulingPolicy, Slam
 
 pytestmark = pytest.mark.slow
@@ -72,13 +73,7 @@ class Listener:
 
 def sim3_ate(estimate: np.ndarray, truth: np.ndarray) -> float:
     """RMS position error after the best similarity alignment (Umeyama)."""
-    mu_e, mu_t = estimate.mean(0), truth.mean(0)
-    e, t = estimate - mu_e, truth - mu_t
-    u, s, vt = np.linalg.svd(t.T @ e / len(e))
-    d = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
-    rotation = u @ d @ vt
-    scale = np.trace(np.diag(s) @ d) / e.var(0).sum()
-    aligned = scale * e @ rotation.T + mu_t
+    aligned = umeyama(estimate, truth, with_scale=True).apply(estimate)
     return float(np.sqrt(np.mean(np.sum((aligned - truth) ** 2, axis=1))))
 
 

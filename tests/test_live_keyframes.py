@@ -9,6 +9,7 @@ from test_slam_graph import ExactFrontend, frames
 from runtime.keyframes.backend import SlamBackend
 from runtime.keyframes.job import live_config
 from runtime.sources.base import Frame
+from vista_edge.geometry import sim3
 from vista_edge.slam import SchedulingPolicy, Slam
 
 
@@ -39,7 +40,7 @@ def test_anchor_poses_are_sim3_and_the_snapshot_carries_the_newest_keyframes():
     last = None
     for frame in as_frames(12):
         last = backend.take_frame(frame) or last
-    scale = np.cbrt(np.linalg.det(last.anchor.world_T_cam[:3, :3]))
+    scale = sim3.scale(last.anchor.world_T_cam)
     assert last.anchor.world_T_cam.shape == (4, 4) and scale > 0
     assert sorted(last.world_T_keyframes) == list(range(3, 11))  # the newest 8
 

@@ -7,6 +7,7 @@ import pytest
 from scipy.stats import chi2
 
 from vista_edge.errors import ConfigError, GraphError
+from vista_edge.evaluation import umeyama
 from vista_edge.geometry import sim3
 from vista_edge.posegraph import EdgeKind, OutlierModel, PoseGraph
 from vista_edge.posegraph.outliers import block_scales, normalized_costs, robust_weights
@@ -70,13 +71,7 @@ def test_weights_are_one_inside_the_threshold_and_fall_as_its_ratio_beyond() -> 
 def _ate(graph: PoseGraph, synthetic) -> float:
     estimate = graph.poses()[synthetic.view_first_node][:, :3, 3]
     truth = synthetic.view_gt[:, :3, 3]
-    mu_e, mu_t = estimate.mean(0), truth.mean(0)
-    u, d, vt = np.linalg.svd((truth - mu_t).T @ (estimate - mu_e))
-    s = np.eye(3)
-    s[2, 2] = np.sign(np.linalg.det(u @ vt))
-    rotation = u @ s @ vt
-    scale = np.trace(np.diag(d) @ s) / np.sum((estimate - mu_e) ** 2)
-    aligned = scale * (estimate - mu_e) @ rotation.T + mu_t
+    aligned = umeyama(estimate, truth, with_scale=True).apply(estimate)
     return float(np.sqrt(np.mean(np.sum((aligned - truth) ** 2, axis=1))))
 
 
@@ -115,8 +110,7 @@ def test_a_relative_edge_with_diagonal_information_equals_a_pose_edge() -> None:
     a, b = int(synthetic.view_first_node[20]), int(synthetic.view_first_node[5])
     truth = np.linalg.inv(synthetic.node_gt[b]) @ synthetic.node_gt[a]
     measured = truth @ sim3.exp(np.concatenate([0.01 * rng.standard_normal(6), [0.0]]))
-    rigid = measured.copy()
-    rigid[:3, :3] /= np.cbrt(np.linalg.det(rigid[:3, :3]))
+    rigid = sim3.split(measured)[0]
     with_pose.add_pose_edge(a, b, rigid, conf=0.9)
     with_relative.add_relative_edge(a, b, rigid, np.diag(np.full(6, 0.9)), scale_information=0.9, trusted=False)
     with_pose.optimize(rel_cost_tol=1e-12)
