@@ -1,5 +1,8 @@
 """Shared entry-point wrapper: known errors become one stderr line and exit code 2; stops end cleanly.
 
+It sets up the one stderr channel first (`vista_edge.program.configure`): the error line, the stop
+line and every warning of the run are logging records in the same one-line format.
+
 The stop signals are taken over first (`vista_edge.stop`), before any heavy import, so a
 signal during start-up is recorded instead of killing the process or vanishing in an import.
 SIGXFSZ is ignored so that a file-size limit (`ulimit -f`) makes a write fail with EFBIG, which
@@ -11,16 +14,18 @@ line still ends in the run's own exit code (0 or 130), never the signal's defaul
 from __future__ import annotations
 
 import atexit
+import logging
 import signal
-import sys
 from collections.abc import Callable, Sequence
 
 from vista_edge.errors import VistaEdgeError
+from vista_edge.program import configure
 from vista_edge.stop import STOP_SIGNALS, Stopped, reset_stop_signals
 
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130
 _CLOSE_AT_EXIT: list[Callable[[], None]] = []
+log = logging.getLogger(__name__)
 
 
 def close_at_exit(callback: Callable[[], None]) -> None:
@@ -31,17 +36,18 @@ def close_at_exit(callback: Callable[[], None]) -> None:
 def run_entry_point(program: str, main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None) -> int:
     """Run `main(argv)`; print a `VistaEdgeError` as `program: error: message` and return 2."""
     signals = reset_stop_signals().install()
+    configure(program)
     previous_xfsz = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     try:
         return main(argv)
     except VistaEdgeError as err:
-        print(f"{program}: error: {err}", file=sys.stderr)
+        log.error("%s", err)
         return EXIT_USER_ERROR
     except Stopped as stop:
-        print(f"{program}: stopped by {stop.name}", file=sys.stderr)
+        log.info("stopped by %s", stop.name)
         return stop.exit_code
     except KeyboardInterrupt:
-        print(f"{program}: interrupted", file=sys.stderr)
+        log.info("interrupted")
         return EXIT_INTERRUPTED
     finally:
         while _CLOSE_AT_EXIT:

@@ -18,10 +18,10 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import logging
 import os
 import resource
 import shutil
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,7 +52,7 @@ FILE_SYSTEM_ENTRIES = frozenset(
 )
 # What the small files of a run need (trajectory, summary, plot, live poses): below it, refuse.
 MIN_FREE_BYTES = 512 * 1024
-PROGRAM = "vista-edge"
+log = logging.getLogger(__name__)
 
 
 def effective_errno(err: OSError, where: Path | None = None) -> int | None:
@@ -219,7 +219,7 @@ def _clear_earlier_run(label: str, given: Path, target: Path, overwrite: bool) -
     if ours:
         remove_entries(target, ours)
         kept = f"; kept {', '.join(foreign)}" if foreign else ""
-        print(f"{PROGRAM}: --overwrite: removed {', '.join(ours)} from {given}{kept}", file=sys.stderr)
+        log.info(f"--overwrite: removed {', '.join(ours)} from {given}{kept}")
 
 
 def is_run_file(name: str) -> bool:

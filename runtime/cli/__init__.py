@@ -12,8 +12,7 @@ import sys
 from collections.abc import Sequence
 
 from vista_edge.entry import run_entry_point
-
-PROGRAM = "vista-edge"
+from vista_edge.program import PROGRAM
 
 
 def _dispatch(argv: Sequence[str] | None) -> int:

@@ -13,14 +13,15 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from vista_edge.program import PROGRAM, command
 from vista_edge.versions import add_version_argument, runtime_lines
 
-PROGRAM = "vista-edge bag"
+COMMAND = command("bag")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=PROGRAM, description="Inspect a ROS 1 .bag or a ROS 2 bag folder.")
-    add_version_argument(parser, lambda: runtime_lines("vista-edge"))
+    parser = argparse.ArgumentParser(prog=COMMAND, description="Inspect a ROS 1 .bag or a ROS 2 bag folder.")
+    add_version_argument(parser, lambda: runtime_lines(PROGRAM))
     commands = parser.add_subparsers(dest="command", required=True, metavar="info")
     info = commands.add_parser("info", help="topics, types, counts and rates")
     info.add_argument("path", type=Path, metavar="PATH", help="a ROS 1 .bag file or a ROS 2 bag folder")

@@ -26,22 +26,23 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from vista_edge.program import PROGRAM, command
 from vista_edge.versions import add_version_argument, runtime_lines
 
-PROGRAM = "vista-edge doctor"
+COMMAND = command("doctor")
 
 
 def build_parser() -> argparse.ArgumentParser:
     from runtime.cli.provider_options import add_provider_arguments
 
     parser = argparse.ArgumentParser(
-        prog=PROGRAM, description="Show the onnxruntime build, providers and accelerators; time the model on each."
+        prog=COMMAND, description="Show the onnxruntime build, providers and accelerators; time the model on each."
     )
     parser.add_argument("--model", metavar="DIR", default=None, help="export folder (default: the bundled tiny model)")
     add_provider_arguments(parser)
     parser.add_argument("--repeat", type=int, default=5, help="timed runs per graph and provider (default 5)")
     parser.add_argument("--json", action="store_true", help="print one JSON object (for scripts and fleet checks)")
-    add_version_argument(parser, lambda: runtime_lines("vista-edge"))
+    add_version_argument(parser, lambda: runtime_lines(PROGRAM))
     return parser
 
 
@@ -201,4 +202,4 @@ def main(argv: Sequence[str] | None = None) -> int:
 if __name__ == "__main__":
     from vista_edge.entry import run_entry_point
 
-    sys.exit(run_entry_point(PROGRAM, main, None))
+    sys.exit(run_entry_point(COMMAND, main, None))

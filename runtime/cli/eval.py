@@ -15,18 +15,20 @@ from typing import TYPE_CHECKING
 
 from vista_edge import json_safe
 from vista_edge.errors import InputError, OutputError
+from vista_edge.program import PROGRAM, command, command_logger
 from vista_edge.versions import add_version_argument, runtime_lines
 
 if TYPE_CHECKING:
     from vista_edge.evaluation import AteResult
     from vista_edge.trajectory import Trajectory
 
-PROGRAM = "vista-edge eval"
+COMMAND = command("eval")
+log = command_logger(__name__, COMMAND)
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog=PROGRAM,
+        prog=COMMAND,
         description="ATE RMSE of a TUM trajectory against ground truth, after timestamp association and alignment.",
     )
     parser.add_argument(
@@ -53,7 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
     output = parser.add_mutually_exclusive_group()
     output.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     output.add_argument("--no-plot", action="store_true", help="print the table but draw no PNG")
-    add_version_argument(parser, lambda: runtime_lines("vista-edge"))
+    add_version_argument(parser, lambda: runtime_lines(PROGRAM))
     parser.add_argument(
         "--plot",
         type=Path,
@@ -70,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
 
     warning = swapped_warning(args.gt, args.est)
     if warning is not None:
-        print(f"{PROGRAM}: warning: {warning}", file=sys.stderr)
+        log.warning("%s", warning)
     result = evaluate_ate(read_tum(args.est), reference(args), align=args.align, max_dt=args.max_dt)
     # the numbers first: a plot that cannot be written must not cost them
     if args.json:
@@ -86,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
     except OutputError as err:
         if args.plot is not None:
             raise
-        print(f"{PROGRAM}: warning: no plot: {err}", file=sys.stderr)
+        log.warning("no plot: %s", err)
         return 0
     if not args.json:
         print(f"plot: {plot_path}")

@@ -26,8 +26,8 @@ from typing import BinaryIO
 from vista_edge import __version__
 from vista_edge.entry import close_at_exit
 from vista_edge.errors import OutputError
+from vista_edge.program import PROGRAM
 
-PROGRAM = "vista-edge"
 APPEND = os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_CLOEXEC
 JOIN_TIMEOUT_S = 5.0  # a keyframe process that outlives the run must not hold the exit
 _ESCAPES = re.compile(rb"\x1b\[[0-9;]*[A-Za-z]")

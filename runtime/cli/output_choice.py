@@ -14,12 +14,12 @@ from __future__ import annotations
 import argparse
 import contextlib
 import itertools
-import sys
+import logging
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-PROGRAM = "vista-edge"
+log = logging.getLogger(__name__)
 DEFAULT_PARENT = Path("out")
 DEFAULT_NAME = "run"
 
@@ -55,7 +55,7 @@ def choose_output(args: argparse.Namespace, config: Any) -> OutputChoice:
     """
     if args.output is not None:
         if config.output_dir is not None and str(args.output) != config.output_dir:
-            print(f"{PROGRAM}: -o {args.output} wins over the config's output_dir {config.output_dir}", file=sys.stderr)
+            log.info(f"-o {args.output} wins over the config's output_dir {config.output_dir}")
         return OutputChoice(str(args.output), f"-o {args.output}")
     if config.output_dir is not None:
         return OutputChoice(config.output_dir, f"the config's output_dir {config.output_dir}")

@@ -29,10 +29,10 @@ from runtime.onnx.builds import check_single_build
 from runtime.viz.options import remove_earlier_recording, viz_options
 from vista_edge.output_folder import prepare_output_folder
 from vista_edge.phases import announce
+from vista_edge.program import PROGRAM
 from vista_edge.versions import add_version_argument, runtime_lines
 
-PROGRAM = "vista-edge"
-log = logging.getLogger("vista_edge")
+log = logging.getLogger(__name__)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -99,11 +99,9 @@ def add_viz_argument(parser: argparse.ArgumentParser) -> None:
 
 
 def configure_logging(verbose: bool, quiet: bool = False) -> None:
-    """Warnings of every run, recorded or live, print as `vista-edge: message`; --verbose adds pass decisions.
-
-    The line saying which provider runs each graph prints unless -q."""
-    logging.basicConfig(format=f"{PROGRAM}: %(message)s", level=logging.WARNING)  # other libraries stay quiet
-    logging.getLogger("vista_edge").setLevel(logging.DEBUG if verbose else logging.WARNING)
+    """--verbose adds every pass decision to the run's lines (`vista_edge.program`); the line saying
+    which provider runs each graph prints unless -q."""
+    logging.getLogger("vista_edge").setLevel(logging.DEBUG if verbose else logging.INFO)
     logging.getLogger("vista_edge.providers").setLevel(logging.WARNING if quiet else logging.INFO)
 
 
@@ -117,7 +115,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     config = run_config(args)  # a bad config is one line before anything starts
     output = choose_output(args, config)
     for line in refused_keys(config):
-        print(line, file=sys.stderr)
+        log.info(line)
     if args.print_config:
         sys.stdout.write(config_yaml(config, output.path, config_origin(args)))
         return 0

@@ -15,7 +15,7 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-PROGRAM = "vista-edge"
+from vista_edge.program import PROGRAM
 
 REFUSED = {
     "device": "choose the execution providers with --providers (default: tensorrt,cuda,cpu, whichever this "
@@ -57,7 +57,7 @@ def named_vocabulary_warning(args: argparse.Namespace, config: Any) -> str | Non
 def refused_keys(config: Any) -> list[str]:
     """One line per official desktop key the config sets that a robot run cannot honour."""
     return [
-        f"{PROGRAM}: config key {key!r} ({getattr(config, key)!r}) is not used: {fix}"
+        f"config key {key!r} ({getattr(config, key)!r}) is not used: {fix}"
         for key, fix in REFUSED.items()
         if getattr(config, key) is not None
     ]

@@ -11,8 +11,10 @@ import sys
 from collections.abc import Sequence
 
 from runtime.cli.triton_repo import add_batching_arguments, repository_options
+from vista_edge.program import command, command_logger
 
-PROGRAM = "vista-edge serve"
+COMMAND = command("serve")
+log = command_logger(__name__, COMMAND)
 
 
 def port(text: str) -> int:
@@ -27,7 +29,7 @@ def port(text: str) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog=PROGRAM,
+        prog=COMMAND,
         description="Serve an export folder to robots (--frontend triton://HOST:PORT) on a real Triton server.",
     )
     parser.add_argument("model", metavar="MODEL_DIR", help="export folder from vista-export")
@@ -60,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
         until=lambda: signals.requested,
     )
     if signals.requested:
-        print(f"{PROGRAM}: {signals.first}: server stopped", file=sys.stderr)
+        log.info("%s: server stopped", signals.first)
     return signals.exit_code
 
 

@@ -10,7 +10,9 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-PROGRAM = "vista-edge triton-repo"
+from vista_edge.program import command
+
+COMMAND = command("triton-repo")
 
 
 def positive_int(text: str) -> int:
@@ -66,7 +68,7 @@ def repository_options(args: argparse.Namespace, **fields: object) -> object:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog=PROGRAM,
+        prog=COMMAND,
         description="Write a Triton model repository (onnxruntime graphs + the stateful frontend) from an export.",
         epilog="Serve it: tritonserver --model-repository DIR (or, without a GPU server: vista-edge serve MODEL_DIR)",
     )
@@ -95,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
     )
     out = write_repository(args.model, args.output, options, overwrite=args.overwrite)
     print(
-        f"{PROGRAM}: wrote {out}/ (encoder, decoder, point_head, vista_frontend; configs checked by Triton's protobuf)"
+        f"{COMMAND}: wrote {out}/ (encoder, decoder, point_head, vista_frontend; configs checked by Triton's protobuf)"
     )
     print(f"serve it: tritonserver --model-repository {out}  (robots: --frontend triton://HOST:8001)")
     return 0

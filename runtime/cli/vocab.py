@@ -15,14 +15,15 @@ from pathlib import Path
 from typing import Any
 
 from vista_edge.errors import InputError
+from vista_edge.program import PROGRAM, command
 from vista_edge.versions import add_version_argument, runtime_lines
 
-PROGRAM = "vista-edge vocab"
+COMMAND = command("vocab")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=PROGRAM, description="Bag-of-words vocabularies for loop closure.")
-    add_version_argument(parser, lambda: runtime_lines("vista-edge"))
+    parser = argparse.ArgumentParser(prog=COMMAND, description="Bag-of-words vocabularies for loop closure.")
+    add_version_argument(parser, lambda: runtime_lines(PROGRAM))
     commands = parser.add_subparsers(dest="command", required=True)
     build = commands.add_parser("build", help="train a vocabulary from images (DBoW2/DBoW3 text format)")
     build.add_argument("images", nargs="+", type=Path, help="training images (PNG/JPEG), e.g. frames of a recording")
@@ -36,7 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="a bar of images read and tree levels clustered on stderr (default: only on a terminal)",
     )
-    add_version_argument(build, lambda: runtime_lines("vista-edge"))
+    add_version_argument(build, lambda: runtime_lines(PROGRAM))
     return parser
 
 
@@ -47,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     from vista_edge.progress_bar import ProgressBar
 
     paths = expand_images(args.images)
-    progress = ProgressBar(len(paths) + 2, PROGRAM, enabled=args.progress)  # images, clustering, writing
+    progress = ProgressBar(len(paths) + 2, COMMAND, enabled=args.progress)  # images, clustering, writing
     try:
         extractor = cv2.ORB_create()
         descriptor_sets = [image_descriptors(path, extractor, progress) for path in paths]

@@ -36,6 +36,7 @@ from runtime.keyframes.protocol import (
 from runtime.sources.base import Frame
 from vista_edge.errors import VistaEdgeError
 from vista_edge.phases import HOLD_MAX_S
+from vista_edge.program import configure
 from vista_edge.stop import Abandoned, ignore_stops, stop_signals
 
 PARENT_CHECK_S = 1.0
@@ -182,6 +183,7 @@ def _fixed_mmap_threshold() -> None:
 
 def child_main(conn: Any, job: KeyframeJob, parent: int) -> None:
     ignore_stops()
+    configure()  # a spawned process starts with logging unset: its warnings read as the parent's
     _fixed_mmap_threshold()
     threading.Thread(target=_watch_parent, args=(parent,), name="keyframe-parent", daemon=True).start()
     try:

@@ -5,11 +5,11 @@ Shared by the recorded run and the keyframe process (which builds its own, after
 
 from __future__ import annotations
 
-import sys
+import logging
 from pathlib import Path
 from typing import Any
 
-PROGRAM = "vista-edge"
+log = logging.getLogger(__name__)
 DEFAULT_MODEL = Path(__file__).resolve().parents[2] / "models" / "tiny"
 
 
@@ -29,10 +29,9 @@ def open_frontend(
     from runtime.onnx.frontend import OnnxFrontend
 
     if model is None:
-        print(
-            f"{PROGRAM}: warning: no --model given, using the bundled tiny random model: its poses mean nothing; "
-            "export a real checkpoint with vista-export and pass --model DIR",
-            file=sys.stderr,
+        log.warning(
+            "no --model given, using the bundled tiny random model: its poses mean nothing; "
+            "export a real checkpoint with vista-export and pass --model DIR"
         )
         model = str(DEFAULT_MODEL)
     return OnnxFrontend(model, providers=providers, threads=threads)

@@ -9,7 +9,6 @@ callable) replaces the ONNX frontend with any object following `vista_edge.front
 from __future__ import annotations
 
 import importlib
-import logging
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -94,8 +93,6 @@ class SlamJob:
         from vista_edge.pass_check import PassCheck
         from vista_edge.slam import SchedulingPolicy, Slam
 
-        # warnings of the keyframe side (the loop-retrieval fallback) print as in the parent: `vista-edge: …`
-        logging.basicConfig(format="vista-edge: %(message)s", level=logging.WARNING)
         if self.frontend_factory is not None:
             frontend = resolve_factory(self.frontend_factory)()
         else:

@@ -27,7 +27,7 @@ Watchers (the live view, the ROS 2 bag) subscribe to the frame loop's `LiveEvent
 from __future__ import annotations
 
 import dataclasses
-import sys
+import logging
 import threading
 import time
 from collections.abc import Callable
@@ -46,10 +46,11 @@ from runtime.stream.sample import close_all
 from runtime.stream.scale import MetricScale
 from vista_edge.errors import KeyframeProcessError, OutputError
 from vista_edge.phases import announce
+from vista_edge.program import PROGRAM
 from vista_edge.staging import remove_stale_staging
 from vista_edge.stop import StopSignals, stop_signals
 
-PROGRAM = "vista-edge"
+log = logging.getLogger(__name__)
 ATTITUDE_POLL_S = 0.05
 STOP_POLL_S = 0.05
 
@@ -228,7 +229,7 @@ class LiveRun:
         self._watching.set()
         self.source.close()
         if self.signals.requested:
-            print(f"{PROGRAM}: {self.signals.first}: stopping, writing what was computed so far", file=sys.stderr)
+            log.info(f"{self.signals.first}: stopping, writing what was computed so far")
         self.pose_log.close()  # the live poses reach the disk before the pipeline's large files
         if self.ros is not None:
             self.ros.close()  # so does the ROS 2 bag, complete
@@ -275,7 +276,7 @@ class LiveRun:
         """The final `live_summary.json`, with the links' latencies and the accuracy; its error line."""
         result = summary.keyframes
         if result is not None and result.final_pgo_abandoned:
-            print(f"{PROGRAM}: second stop: final PGO abandoned, writing the poses from before it", file=sys.stderr)
+            log.info("second stop: final PGO abandoned, writing the poses from before it")
         summary.links = link_summaries(self.sinks)
         summary.accuracy = evaluate_stream(self.config.recording, self.config.output)
         error = self.summary_file.write(summary)
@@ -286,17 +287,16 @@ class LiveRun:
     def report(self, summary: LiveSummary) -> None:
         """The closing lines: counts, the measured latency for the EKF's delay, the ROS 2 bag."""
         counts, keyframes = summary.loop, summary.keyframes.keyframes if summary.keyframes else 0
-        print(
-            f"{PROGRAM}: {counts['tracked']} of {counts['frames']} frames tracked ({counts['lost']} lost), "
+        log.info(
+            f"{counts['tracked']} of {counts['frames']} frames tracked ({counts['lost']} lost), "
             f"{counts['tracked_pose_rate_hz']:.1f} Hz tracked, {keyframes} keyframes, reset_counter "
-            f"{counts['reset_counter']} -> {self.config.output}/",
-            file=sys.stderr,
+            f"{counts['reset_counter']} -> {self.config.output}/"
         )
         print_latency(self.sinks)
         if self.ros is not None:
             from runtime.outputs.ros2_bag import bag_line
 
-            print(f"{PROGRAM}: {bag_line(self.config.ros2_bag, self.ros.writer.counts)}", file=sys.stderr)
+            log.info("%s", bag_line(self.config.ros2_bag, self.ros.writer.counts))
 
     def failures(self, summary: LiveSummary, summary_error: str | None) -> None:
         """Raise what went wrong after the frames: one line naming every file that could not be written."""
@@ -343,13 +343,12 @@ def print_latency(sinks: list[Any]) -> None:
     for sink in sinks:
         summary = sink.latency.summary()
         label = sink.label
-        print(f"{PROGRAM}: {label}: {summary.describe()}", file=sys.stderr)
+        log.info(f"{label}: {summary.describe()}")
         if label == "mavlink" and summary.count:
             delay = round(summary.median_ms)
-            print(
-                f"{PROGRAM}: set ArduPilot VISO_DELAY_MS = {delay} or PX4 EKF2_EV_DELAY = {delay} "
-                "(add your camera's exposure-to-driver delay if known)",
-                file=sys.stderr,
+            log.info(
+                f"set ArduPilot VISO_DELAY_MS = {delay} or PX4 EKF2_EV_DELAY = {delay} "
+                "(add your camera's exposure-to-driver delay if known)"
             )
 
 

@@ -10,7 +10,7 @@ the smoothed sample to every sink and to the pose log.
 
 from __future__ import annotations
 
-import sys
+import logging
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -31,6 +31,8 @@ from vista_edge.geometry import sim3
 
 if TYPE_CHECKING:  # the MAVLink extra is optional: a run without a flight controller never imports it
     from runtime.outputs.mavlink import FlightControllerState
+
+log = logging.getLogger(__name__)
 
 RANGE_MAX_AGE_NS = 500_000_000
 URGENT_OVERLAP = 0.8  # the newest keyframe's share of the view below this: ask for the next keyframe now
@@ -168,11 +170,10 @@ class LiveLoop:
             if refused is None:
                 self._rangefinder_ratio(snapshot.anchor)
             elif len(self.tracker.refused) == 1:
-                print(
-                    f"vista-edge: warning: keyframe {snapshot.anchor.keyframe_id}: the network's intrinsics give a "
+                log.warning(
+                    f"keyframe {snapshot.anchor.keyframe_id}: the network's intrinsics give a "
                     f"{refused}, which no camera has: its map is not tracked on and frames go out lost; a random "
-                    "or wrong model does this (the bundled tiny model has random weights), export your trained one",
-                    file=sys.stderr,
+                    "or wrong model does this (the bundled tiny model has random weights), export your trained one"
                 )
         return events
 
@@ -196,10 +197,7 @@ class LiveLoop:
             accel_cam = np.mean([sample.accel for sample in frame.imu], axis=0)
             self.levelled_from = "imu"
             return level_rotation(*roll_pitch_from_accel(self.mounting.body_R_cam @ accel_cam))
-        print(
-            "vista-edge: warning: no ATTITUDE or IMU to level the start frame: assuming the body is level",
-            file=sys.stderr,
-        )
+        log.warning("no ATTITUDE or IMU to level the start frame: assuming the body is level")
         return np.eye(3)
 
     def _publish(

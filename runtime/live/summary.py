@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import logging
 import os
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,6 +30,8 @@ from runtime.sources.recording import Recording, groundtruth_of
 from vista_edge import json_safe
 from vista_edge.errors import OutputError, VistaEdgeError
 from vista_edge.output_folder import describe_os_error
+
+log = logging.getLogger(__name__)
 
 SUMMARY_NAME = "live_summary.json"
 
@@ -110,7 +112,7 @@ def evaluate_stream(recording: Recording | None, output: Path) -> dict | None:
     try:
         reference = reader()
     except (VistaEdgeError, OSError, ValueError) as err:  # the flight is done: a bad truth costs its ATE only
-        print(f"vista-edge: warning: no accuracy in {SUMMARY_NAME}: {err}", file=sys.stderr)
+        log.warning(f"no accuracy in {SUMMARY_NAME}: {err}")
         return result | {"error": str(err)}
     for key, name in (("stream", "live_poses.tum"), ("keyframes", "trajectory_tum.txt")):
         try:

@@ -8,9 +8,9 @@ adapters get unplugged in flight tests: a link that is down is reopened every
 from __future__ import annotations
 
 import contextlib
+import logging
 import select
 import socket
-import sys
 import threading
 import time
 from collections.abc import Callable
@@ -18,6 +18,8 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from vista_edge.errors import LinkError
+
+log = logging.getLogger(__name__)
 
 DEFAULT_BAUD = 921600
 RETRY_S = 1.0
@@ -264,17 +266,16 @@ class ReopeningLink:
                 self._report_down(f"cannot open {self.endpoint} ({err})")
                 return None
             if self._down_reported:
-                print(f"vista-edge: {self._label}: {self.endpoint} is back", file=sys.stderr)
+                log.info(f"{self._label}: {self.endpoint} is back")
             self._down_reported = False
             return self._transport
 
     def _report_down(self, why: str) -> None:
         if not self._down_reported:
             self.outages += 1
-            print(
-                f"vista-edge: warning: {self._label}: {why}; retrying every {self._retry_s:g} s "
-                "(check the cable, the port name and that no other program holds it)",
-                file=sys.stderr,
+            log.warning(
+                f"{self._label}: {why}; retrying every {self._retry_s:g} s "
+                "(check the cable, the port name and that no other program holds it)"
             )
         self._down_reported = True
 

@@ -13,7 +13,7 @@ PENDING_MAX wait, the oldest is dropped first), so the frame loop never waits on
 
 from __future__ import annotations
 
-import sys
+import logging
 import threading
 import time
 from collections import deque
@@ -31,6 +31,8 @@ from runtime.outputs.mavlink_messages import (
     vision_messages,
 )
 from runtime.stream.sample import PoseSample
+
+log = logging.getLogger(__name__)
 
 COMPONENT_VIO = mavlink2.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY  # 197
 MESSAGE_SETS = ("odometry", "vision")
@@ -208,10 +210,9 @@ class MavlinkOutput:
         if self.config.messages == "odometry" or px4:
             if self.config.messages == "vision" and not self._px4_warned:
                 self._px4_warned = True
-                print(
-                    "vista-edge: warning: mavlink: PX4 has no VISION_SPEED_ESTIMATE handler and takes velocity "
-                    "only from ODOMETRY: sending ODOMETRY (use --mavlink-messages odometry with PX4)",
-                    file=sys.stderr,
+                log.warning(
+                    "mavlink: PX4 has no VISION_SPEED_ESTIMATE handler and takes velocity "
+                    "only from ODOMETRY: sending ODOMETRY (use --mavlink-messages odometry with PX4)"
                 )
             return [odometry_message(self._mav, sample)]
         return vision_messages(self._mav, sample)

@@ -8,7 +8,7 @@ computed is written. A second signal abandons that PGO; the folder is still writ
 
 from __future__ import annotations
 
-import sys
+import logging
 import time
 from typing import Any
 
@@ -19,9 +19,10 @@ from runtime.recorded.progress import ProgressLine
 from runtime.sources.recording import open_recording
 from vista_edge.errors import InputError, OutputError
 from vista_edge.phases import announce
+from vista_edge.program import PROGRAM
 from vista_edge.stop import Abandoned, stop_signals
 
-PROGRAM = "vista-edge"
+log = logging.getLogger(__name__)
 
 
 def run_recorded(config: RecordedRunConfig, viz: Any = None) -> int:
@@ -46,7 +47,7 @@ def run_recorded(config: RecordedRunConfig, viz: Any = None) -> int:
         for frame in source:
             if signals.requested:
                 progress.close()
-                print(f"{PROGRAM}: {signals.first}: stopping, writing what was computed so far", file=sys.stderr)
+                log.info(f"{signals.first}: stopping, writing what was computed so far")
                 return
             stamps_ns[frame.seq] = frame.timestamp_ns
             yield frame.rgb, frame.timestamp_s
@@ -75,7 +76,7 @@ def run_recorded(config: RecordedRunConfig, viz: Any = None) -> int:
     if ros is not None and not config.quiet:
         from runtime.outputs.ros2_bag import bag_line
 
-        print(f"{PROGRAM}: {bag_line(ros.bag.path, ros.bag.counts)}", file=sys.stderr)
+        log.info("%s", bag_line(ros.bag.path, ros.bag.counts))
     end_viz(viz, lambda: signals.requested)  # everything is written: a web viewer may stay up until Ctrl-C
     raise_failures(source, ros)
     return code
@@ -124,18 +125,17 @@ def finish_run(
     announce(PROGRAM, "done")
     if not config.quiet:
         stats = slam.stats()
-        print(
-            f"{PROGRAM}: {stats.keyframes} keyframes of {stats.frames} frames, {stats.loops_accepted} loops, "
-            f"{wall:.1f} s{skipped_line(summary['bad_frames'])} -> {config.output}/",
-            file=sys.stderr,
+        log.info(
+            f"{stats.keyframes} keyframes of {stats.frames} frames, {stats.loops_accepted} loops, "
+            f"{wall:.1f} s{skipped_line(summary['bad_frames'])} -> {config.output}/"
         )
         if "remote" in summary:
             from runtime.triton.report import remote_line
 
-            print(f"{PROGRAM}: {remote_line(summary['remote'])}", file=sys.stderr)
+            log.info("%s", remote_line(summary["remote"]))
     skipped = getattr(source, "skipped_stamps", 0)
     if skipped:
-        print(f"{PROGRAM}: warning: {skipped} frames skipped: their header stamp did not grow", file=sys.stderr)
+        log.warning(f"{skipped} frames skipped: their header stamp did not grow")
     if ros is not None:
         ros.finish(slam)  # the optimised poses and the final map, once the outputs are safe
     if shown is not None:
@@ -155,6 +155,6 @@ def final_pgo(slam: Any) -> bool:
             announce(PROGRAM, "final-pgo")
             slam.finish()
     except Abandoned:
-        print(f"{PROGRAM}: second stop: final PGO abandoned, writing the poses from before it", file=sys.stderr)
+        log.info("second stop: final PGO abandoned, writing the poses from before it")
         return True
     return False

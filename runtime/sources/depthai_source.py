@@ -20,7 +20,7 @@ path), so the host back runs (and is tested) without a device.
 from __future__ import annotations
 
 import datetime
-import sys
+import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +31,8 @@ import numpy as np
 from runtime.sources.base import Frame, ImuSample
 from runtime.sources.capture_thread import CaptureThreadSource, LatestFrameSlot
 from vista_edge.errors import CameraError
+
+log = logging.getLogger(__name__)
 
 RECONNECT_S = 1.0
 STEREO_SIZE = (640, 400)
@@ -231,10 +233,10 @@ class DepthAISource(CaptureThreadSource):
         if self.request.replay_video is None:
             warning = usb_warning(self.dai, pipeline)
             if warning:
-                print(f"vista-edge: warning: {warning}", file=sys.stderr)
+                log.warning("%s", warning)
         pipeline.start()
         if self._link_lost:
-            print("vista-edge: OAK is back", file=sys.stderr)
+            log.info("OAK is back")
             self._link_lost = False
         try:
             while pipeline.isRunning() and not self._stop.is_set():
@@ -253,14 +255,14 @@ class DepthAISource(CaptureThreadSource):
                     break
                 if not self._link_lost:
                     warning = f"OAK link lost ({err}); retrying every {RECONNECT_S:g} s until it is back"
-                    print(f"vista-edge: warning: {warning}", file=sys.stderr)
+                    log.warning("%s", warning)
                 self._link_lost = True
                 self._stop.wait(RECONNECT_S)
                 self.reconnects += 1
                 continue
             if self.request.replay_video is not None or self._stop.is_set():
                 break  # the recording ended, or we were closed
-            print("vista-edge: warning: OAK pipeline stopped; reconnecting", file=sys.stderr)
+            log.warning("OAK pipeline stopped; reconnecting")
             self._stop.wait(RECONNECT_S)
             self.reconnects += 1
         self.slot.finish(error)

@@ -12,8 +12,8 @@ the run writes what it computed, then reports it as one error line.
 from __future__ import annotations
 
 import glob
+import logging
 import math
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -30,7 +30,7 @@ MAX_BAD_SHARE = 0.1  # more bad frames than this share of the listed ones ends t
 SHOWN_BAD_FILES = 20  # the summaries name this many bad files (all are counted)
 JPEG_START, JPEG_SCAN, JPEG_END = b"\xff\xd8", b"\xff\xda", b"\xff\xd9"
 PNG_START, PNG_END = b"\x89PNG", b"IEND"
-PROGRAM = "vista-edge"
+log = logging.getLogger(__name__)
 
 
 class BadFrameError(Exception):
@@ -82,7 +82,7 @@ class ImageListSource:
                 rgb = read_rgb(path)
             except BadFrameError as bad:
                 self.bad.append(seq)
-                print(f"{PROGRAM}: warning: skipping bad frame {seq} ({path}): {bad}", file=sys.stderr)
+                log.warning(f"skipping bad frame {seq} ({path}): {bad}")
                 if len(self.bad) > allowed:
                     first = self.paths[self.bad[0]]
                     self.failure = (

@@ -10,8 +10,8 @@ goes on and keeps its trajectory.
 
 from __future__ import annotations
 
+import logging
 import os
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,6 +22,8 @@ import cv2
 from runtime.sources.base import Frame
 from runtime.sources.capture_thread import CaptureThreadSource
 from vista_edge.errors import CameraError
+
+log = logging.getLogger(__name__)
 
 REOPEN_S = 1.0
 # A kernel stamp further than this from the host clock is from another clock: use the host's.
@@ -93,7 +95,7 @@ class V4L2Source(CaptureThreadSource):
         self._opener = opener
         self._capture = opener(request)  # missing or busy at start: CameraError, nothing to keep yet
         for warning in check_mode(self._capture, request):
-            print(f"vista-edge: warning: {warning}", file=sys.stderr)
+            log.warning("%s", warning)
         self.reconnects = 0
         self._seq = 0
         super().__init__("v4l2-grab")
@@ -109,7 +111,7 @@ class V4L2Source(CaptureThreadSource):
             if not ok or bgr is None:
                 failures += 1
                 if failures >= FAILED_READS_BEFORE_REOPEN:
-                    print(f"vista-edge: warning: {self.name} stopped delivering frames; reconnecting", file=sys.stderr)
+                    log.warning(f"{self.name} stopped delivering frames; reconnecting")
                     self._capture.release()
                     self._capture = None
                     failures = 0
@@ -129,7 +131,7 @@ class V4L2Source(CaptureThreadSource):
             self._stop.wait(REOPEN_S)
             return
         self.reconnects += 1
-        print(f"vista-edge: {self.name} is back (reconnect {self.reconnects})", file=sys.stderr)
+        log.info(f"{self.name} is back (reconnect {self.reconnects})")
 
     def close(self) -> None:
         running = self._thread.is_alive()

@@ -97,7 +97,7 @@ class ResilientFrontend:
         if self._down_since is None:
             self._down_since = now
             then = "the local model runs until it is back" if self.local is not None else "keyframe work waits for it"
-            log.warning("warning: Triton server unreachable (%s): %s", reason, then)
+            log.warning("Triton server unreachable (%s): %s", reason, then)
         self._next_try = now + self.address.retry_s
         self.remote.reconnect()
 
@@ -106,7 +106,7 @@ class ResilientFrontend:
             seconds = self._clock() - self._down_since
             self.outages.append(seconds)
             self._down_since = None
-            log.warning("Triton server %s is back after %.1f s", self.address, seconds)
+            log.info("Triton server %s is back after %.1f s", self.address, seconds)
 
     def remote_summary(self) -> dict:
         """Remote latency, bytes per keyframe and outages, for summary.json."""

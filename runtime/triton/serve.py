@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import ctypes
 import importlib.util
+import logging
 import os
 import shutil
 import signal
@@ -32,7 +33,7 @@ from runtime.triton import protocol as p
 from runtime.triton.repository import RepositoryOptions, write_repository
 from vista_edge.errors import ConfigError, ModelError
 
-PROGRAM = "vista-edge"
+log = logging.getLogger(__name__)
 ROOT = Path(__file__).resolve().parents[2]  # the folder that holds the runtime and vista_edge packages
 START_TIMEOUT_S = 120.0
 WORKSPACE_PREFIX = "vista-edge-serve-"  # + pid + random: the generated repository and backend folder
@@ -144,11 +145,8 @@ def serve(
         process = subprocess.Popen(command, env=server_environment(server), preexec_fn=_die_with_parent)
         try:
             wait_ready(process, port)
-            print(
-                f"{PROGRAM}: serving {model_dir} on grpc {address}:{port} "
-                f"(robots: --frontend triton://HOST:{port}); Ctrl-C stops",
-                file=sys.stderr,
-                flush=True,
+            log.info(
+                f"serving {model_dir} on grpc {address}:{port} (robots: --frontend triton://HOST:{port}); Ctrl-C stops"
             )
             while not until() and process.poll() is None:
                 time.sleep(0.2)

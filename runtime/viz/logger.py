@@ -17,10 +17,10 @@ blocks every flush after a write error) is ended, never waited for.
 from __future__ import annotations
 
 import contextlib
+import logging
 import multiprocessing
 import os
 import queue
-import sys
 import threading
 import time
 from collections import Counter
@@ -34,7 +34,7 @@ from runtime.viz.process import viz_main
 from vista_edge.errors import ConfigError
 from vista_edge.stop import stops_blocked
 
-PROGRAM = "vista-edge"
+log = logging.getLogger(__name__)
 QUEUE_EVENTS = 64  # beyond this the view is behind: new events are dropped (counted)
 START_TIMEOUT_S = 60.0  # spawning Python and importing rerun on a slow robot
 CLOSE_TIMEOUT_S = 10.0  # the view may go this long without taking an event before it is ended
@@ -121,7 +121,7 @@ class VizLogger:
             self._process.join(CLOSE_TIMEOUT_S)
             raise ConfigError(payload)
         for line in payload:
-            print(f"{PROGRAM}: {line}", file=sys.stderr)
+            log.info("%s", line)
         self._feeder.start()
 
     def submit(self, event: Event, wait_s: float = 0.0) -> bool:
@@ -196,7 +196,7 @@ class VizLogger:
     def _stop_with(self, error: str) -> None:
         self._stopped = True
         self._stop_reason = error
-        print(f"{PROGRAM}: warning: viz stopped ({error}); the run goes on", file=sys.stderr)
+        log.warning(f"viz stopped ({error}); the run goes on")
 
 
 def normal_priority(pid: int | None) -> None:
@@ -224,7 +224,7 @@ def end_viz(logger: VizLogger | None, stopped: Callable[[], bool]) -> None:
         return
     logger.run_done()  # a web viewer still being browsed is served at normal priority
     if logger.serves_web and not stopped():
-        print(f"{PROGRAM}: viz: the run is done; the web viewer stays up until Ctrl-C", file=sys.stderr)
+        log.info("viz: the run is done; the web viewer stays up until Ctrl-C")
         while not stopped():
             time.sleep(0.2)
-    print(f"{PROGRAM}: {logger.close().describe(logger.options.targets)}", file=sys.stderr)
+    log.info("%s", logger.close().describe(logger.options.targets))

@@ -10,17 +10,18 @@ priority before the first event, and exits by itself when the run is gone.
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import socket
-import sys
 from collections import Counter
 from typing import Any
 
 from runtime.viz.options import VizOptions, VizTarget
 from vista_edge.errors import ConfigError
+from vista_edge.program import configure
 from vista_edge.stop import ignore_stops
 
-PROGRAM = "vista-edge"
+log = logging.getLogger(__name__)
 SERVER_MEMORY = "512MiB"  # what the robot's gRPC server keeps for late viewers (oldest dropped first)
 FLUSH_TIMEOUT_S = 5.0
 NICENESS = 19  # where SCHED_IDLE is missing: the view still yields the CPU to the SLAM
@@ -30,6 +31,7 @@ PARENT_CHECK_S = 1.0
 def viz_main(options: VizOptions, conf_thres: float, events: Any, conn: Any, parent: int) -> None:
     """Open the targets, log events until told to stop (or the parent is gone), report, finish."""
     ignore_stops()
+    configure()  # a spawned process starts with logging unset: its warnings read as the run's
     _leave_resource_tracker()
     try:
         stream, lines = _open(options)
@@ -63,7 +65,7 @@ def viz_main(options: VizOptions, conf_thres: float, events: Any, conn: Any, par
             logged[type(event).__name__] += 1
         except Exception as err:  # a view that fails must not fail the run
             error = f"{type(err).__name__}: {err}"
-            print(f"{PROGRAM}: warning: viz stopped ({error}); the run goes on", file=sys.stderr)
+            log.warning(f"viz stopped ({error}); the run goes on")
     try:
         stream.flush(timeout_sec=FLUSH_TIMEOUT_S)
     except RuntimeError as err:  # a full disk: Rerun's file sink hangs every later flush and its exit

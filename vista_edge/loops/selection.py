@@ -53,7 +53,7 @@ def fallback_warning(vocab_path: str) -> str:
     """The one line for a user who named the official vocabulary that is not there."""
     path = Path(vocab_path).expanduser().absolute()
     return (
-        f"warning: vocab_path {vocab_path}: {path} not found, so loop retrieval uses the encoder tokens; for the "
+        f"vocab_path {vocab_path}: {path} not found, so loop retrieval uses the encoder tokens; for the "
         "official DBoW retrieval copy ORBvoc.txt from the official ViSTA-SLAM repository (pretrains/ORBvoc.txt) "
         "there, or train one with `vista-edge vocab build` and set vocab_path (null: tokens, no warning)"
     )
