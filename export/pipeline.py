@@ -82,7 +82,7 @@ class ExportResult:
 def stage(progress: Progress, name: str) -> Iterator[None]:
     """One progress line per stage, with its wall time; a stop signal that an import swallowed ends it here."""
     stop_signals().check()
-    announce("vista-export", name)
+    announce(name)
     if isinstance(progress, ProgressBar):
         progress.begin(name)
     start = time.perf_counter()

@@ -1,9 +1,10 @@
 """Fault-suite helpers: run the real console scripts, act at announced phases, check what was left.
 
-A run started with `VISTA_EDGE_PHASES=1` prints `vista-edge: phase: NAME` at each boundary
-(`vista_edge.phases`); `Run.wait_for_phase` reads stderr until that line, so signals land at a
-known phase without sleeps. With `hold=NAME` the run also waits at that boundary until the
-signal arrives, so a stop "inside" a phase is deterministic.
+A run goes through `phase_launcher.py`, which installs a phase hook (`vista_edge.phases.watch`)
+and then calls the console script's real `main`: it prints `vista-edge: phase: NAME` at each
+boundary, and `Run.wait_for_phase` reads stderr until that line, so signals land at a known
+phase without sleeps. With `hold=NAME` the run also waits at that boundary until the signal
+arrives, so a stop "inside" a phase is deterministic.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from conftest import REPO
 from vista_edge.formats.tum import read_tum
 from vista_edge.pointcloud import read_ply
 
-BIN = Path(sys.executable).parent
+LAUNCHER = Path(__file__).with_name("phase_launcher.py")
 SAMPLE = REPO / "samples" / "loop2_short"
 RUN_TIMEOUT_S = 120
 SMALL_FILES = ("trajectory_tum.txt", "summary.json", "trajectory.npy", "scales.npy", "intrinsics.npy", "view_graph.npz")
@@ -64,15 +65,12 @@ class Run:
         hold: str = "",
         preexec_fn: Callable[[], None] | None = None,
     ) -> None:
-        env = {**os.environ, "VISTA_EDGE_PHASES": "1"}
-        if hold:
-            env["VISTA_EDGE_HOLD_PHASE"] = hold  # comma-separated phases
+        held = [f"--hold={hold}"] if hold else []  # comma-separated phases
         self.process = subprocess.Popen(
-            [str(BIN / script), *args],
+            [sys.executable, str(LAUNCHER), *held, script, *args],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
-            env=env,
             start_new_session=True,
             preexec_fn=preexec_fn,
         )

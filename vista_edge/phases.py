@@ -1,34 +1,33 @@
-"""Phase boundaries of a run, announced on stderr so that a fault harness can act at each one.
+"""Phase boundaries of a run (start, model, frames, final-pgo, write, done), for a watcher to act at.
 
-`VISTA_EDGE_PHASES=1` prints `vista-edge: phase: NAME` at every boundary (start, model,
-frames, final-pgo, write, done). A harness waits for that line and then sends its signal, so a
-fault test never depends on sleeps. `VISTA_EDGE_HOLD_PHASE=NAME[,NAME…]` additionally makes the
-run wait at those boundaries until a stop signal arrives (at most `HOLD_MAX_S`): a stop "mid-phase"
-then lands inside the phase every time, however fast the machine is.
+A run calls `announce(name)` at each boundary, and by default nothing happens. A watcher installs
+its hook with `watch` before the entry point runs: the fault harness's launcher
+(`tests/phase_launcher.py`) prints each phase and may hold the run there until its signal
+arrives, so a fault test never depends on sleeps. The product reads no environment variable for
+it. The keyframe process reports its own phases (final-pgo, write) to the parent and waits for
+the go-ahead only while someone watches (`watcher()`), so an unwatched run makes no round trip.
 """
 
 from __future__ import annotations
 
-import os
-import sys
-import time
+from collections.abc import Callable
 
-from vista_edge.stop import stop_signals
-
-PHASES_ENV = "VISTA_EDGE_PHASES"
-HOLD_ENV = "VISTA_EDGE_HOLD_PHASE"
-HOLD_MAX_S = 60.0
-HOLD_POLL_S = 0.01
+PhaseHook = Callable[[str], None]
+_hook: PhaseHook | None = None
 
 
-def announce(program: str, name: str) -> None:
-    """Mark the start of phase `name` (printed only when the harness asked for it)."""
-    if not os.environ.get(PHASES_ENV):
-        return
-    signals = stop_signals()
-    seen = len(signals.received)  # counted before the line goes out: the harness may answer at once
-    print(f"{program}: phase: {name}", file=sys.stderr, flush=True)
-    if name in os.environ.get(HOLD_ENV, "").split(","):
-        deadline = time.monotonic() + HOLD_MAX_S
-        while len(signals.received) == seen and time.monotonic() < deadline:
-            time.sleep(HOLD_POLL_S)
+def watch(hook: PhaseHook | None) -> None:
+    """Call `hook(name)` at every phase boundary of this process from now on (None: no one watches)."""
+    global _hook
+    _hook = hook
+
+
+def watcher() -> PhaseHook | None:
+    """The installed hook, or None when no one watches."""
+    return _hook
+
+
+def announce(name: str) -> None:
+    """Phase `name` starts: the watcher's hook runs (and may hold the run), else nothing."""
+    if _hook is not None:
+        _hook(name)

@@ -138,7 +138,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         # again: a rerun_save recording lies in the folder claimed
         viz = viz_options(args.viz, config, args.output, overwrite=args.overwrite)
-        announce(PROGRAM, "start")
+        announce("start")
         claim = prepare_output_folder(output.path, overwrite=args.overwrite, label=output.label)  # held (locked)
     except BaseException:
         release_default(output)

@@ -35,14 +35,13 @@ from runtime.keyframes.protocol import (
 )
 from runtime.sources.base import Frame
 from vista_edge.errors import VistaEdgeError
-from vista_edge.phases import HOLD_MAX_S
 from vista_edge.program import configure
 from vista_edge.stop import Abandoned, ignore_stops, stop_signals
 
 PARENT_CHECK_S = 1.0
 M_MMAP_THRESHOLD = -3  # glibc mallopt parameter
 MMAP_THRESHOLD_BYTES = 128 * 1024
-PHASE_WAIT_S = HOLD_MAX_S + 30.0  # the parent may hold a phase for the fault harness
+PHASE_WAIT_S = 90.0  # a watcher in the parent may hold a phase (the fault harness, up to a minute)
 ABANDON_SIGNAL = signal.SIGUSR1  # the inbox thread interrupts the child's main thread with it
 
 
@@ -86,6 +85,7 @@ class _Inbox:
         self.conn = conn
         self.urgent = False
         self.stop_request: Any = None
+        self.report_phases = False
         self.stopping = threading.Event()
         self.shorten = threading.Event()
         self._go = threading.Event()
@@ -108,8 +108,9 @@ class _Inbox:
                         self._frame = frame
                     case Urgent(value):
                         self.urgent = value
-                    case Stop(request):
+                    case Stop(request, phases):
                         self.stop_request = request
+                        self.report_phases = phases
                         self.stopping.set()
                         stop_signals().request("stop")  # work that waits (a remote frontend's retries) gives up
                     case Shorten():
@@ -136,7 +137,9 @@ class _Inbox:
         return self.shorten.is_set()
 
     def phase(self, name: str) -> None:
-        """Tell the parent that phase `name` starts and wait for its go-ahead (it may hold there)."""
+        """Tell a watching parent that phase `name` starts and wait for its go-ahead (it may hold there)."""
+        if not self.report_phases:
+            return
         self._go.clear()
         self.conn.send(Phase(name))
         self._go.wait(PHASE_WAIT_S)

@@ -18,9 +18,9 @@ sender thread answers with the newest frame it has: no frame queue builds up any
 Stopping: the child ignores SIGINT, SIGTERM and SIGHUP from its first instruction (it is
 started with them blocked, so a Ctrl-C to the whole process group during its start-up cannot
 kill it either) and SIGXFSZ (a file-size limit fails a write instead of killing it). The parent
-stops it with a message; the child's final work (`KeyframeJob.finish`) reports each phase
-(`final-pgo`, `write`) and waits for the parent's go-ahead, so the parent announces the phases
-(`vista_edge.phases`) and a fault harness can stop the run inside each one. Messages are the
+stops it with a message; when the parent watches phases (`vista_edge.phases`: a fault harness
+stops the run inside each one), the child's final work (`KeyframeJob.finish`) reports each phase
+(`final-pgo`, `write`) and waits for the go-ahead; otherwise it just goes on. Messages are the
 frozen types of `runtime.keyframes.protocol`, matched by type. A `Shorten` message
 (a second stop signal) skips the final PGO, or abandons it if it is running. The child exits
 by itself within a second if the parent disappears (kill -9). Every wait on it is bounded.
@@ -232,15 +232,16 @@ class KeyframeProcess:
     ) -> Any:
         """Let the child finish its unit, run its job's `finish` there, and return the result.
 
-        Each phase the child reports goes to `on_phase` (which may hold) before the child may go
-        on; once `shorten_when()` is true the child is told to cut its final work short.
+        With `on_phase`, each phase the child reaches goes to it (it may hold) before the child
+        may go on; without, the child reports none. Once `shorten_when()` is true the child is
+        told to cut its final work short.
         """
         with self._lock:
             self._pending = None
             failed = self._error
         if failed is None and self._process.is_alive():
             with contextlib.suppress(BrokenPipeError, OSError):
-                self._send(Stop(request))
+                self._send(Stop(request, phases=on_phase is not None))
             deadline = time.monotonic() + timeout_s
             while not self._done.is_set() and time.monotonic() < deadline:
                 if shorten_when is not None and shorten_when():

@@ -29,9 +29,11 @@ class Urgent:
 
 @dataclass(frozen=True)
 class Stop:
-    """Finish: the child runs its job's final work with the parent's request (`job.FinishRequest`)."""
+    """Finish: the child runs its job's final work with the parent's request (`job.FinishRequest`);
+    with `phases`, it reports each phase of that work (`Phase`) and waits for the parent's `Go`."""
 
     request: Any
+    phases: bool = False
 
 
 @dataclass(frozen=True)

@@ -13,8 +13,8 @@ capture-to-send latency is printed for VISO_DELAY_MS / EKF2_EV_DELAY.
 Stops take the same path as a recorded run (`vista_edge.stop`, deferred mode): a signal is
 recorded and the loop stops at the next frame (a watcher ends a source that waits for a frame),
 the exit code is 130 after SIGINT and 0 after SIGTERM or SIGHUP. Phases (start, model, frames,
-final-pgo, write, done) are announced for the fault harness (`vista_edge.phases`); the
-keyframe process's final-pgo and write phases are announced here when it reaches them. A
+final-pgo, write, done) are announced to a watcher (`vista_edge.phases`, the fault harness); the
+keyframe process's final-pgo and write phases reach it here while one watches. A
 write that fails (disk full) is one error line naming the files, after everything that could
 be written was written.
 
@@ -45,8 +45,7 @@ from runtime.stream.pose_log import PoseLog
 from runtime.stream.sample import close_all
 from runtime.stream.scale import MetricScale
 from vista_edge.errors import KeyframeProcessError, OutputError
-from vista_edge.phases import announce
-from vista_edge.program import PROGRAM
+from vista_edge.phases import announce, watcher
 from vista_edge.staging import remove_stale_staging
 from vista_edge.stop import StopSignals, stop_signals
 
@@ -166,7 +165,7 @@ def run_frames(
         except KeyframeProcessError as died:
             return died
         if loop.stats.frames == 1:
-            announce(PROGRAM, "frames")
+            announce("frames")
         if signals.requested or (end is not None and time.monotonic() >= end):
             return None
     return None
@@ -248,7 +247,7 @@ class LiveRun:
         try:
             summary.keyframes = self.worker.stop(
                 request,
-                on_phase=lambda name: announce(PROGRAM, name),
+                on_phase=watcher(),  # None unless watched: then no round trip per phase
                 shorten_when=lambda: len(self.signals.received) >= 2,
             )
         except KeyframeProcessError as late:  # died in its final PGO or write: the summary says so
@@ -323,13 +322,13 @@ def run_live(config: LiveRunConfig, viz: Any = None) -> LiveResult:
         from runtime.viz.live import LiveViz
 
         LiveViz(viz).subscribe(run.events)
-    announce(PROGRAM, "model")
+    announce("model")
     try:
         summary = run.fly(run.open())
     finally:
         run.close()
     summary_error = run.complete(summary)
-    announce(PROGRAM, "done")
+    announce("done")
     run.report(summary)
     if viz is not None:
         from runtime.viz.logger import end_viz

@@ -19,7 +19,6 @@ from runtime.recorded.progress import ProgressLine
 from runtime.sources.recording import open_recording
 from vista_edge.errors import InputError, OutputError
 from vista_edge.phases import announce
-from vista_edge.program import PROGRAM
 from vista_edge.stop import Abandoned, stop_signals
 
 log = logging.getLogger(__name__)
@@ -35,7 +34,7 @@ def run_recorded(config: RecordedRunConfig, viz: Any = None) -> int:
 
     signals = stop_signals()
     source = open_recording(config.recording)
-    announce(PROGRAM, "model")
+    announce("model")
     frontend = open_frontend(config.model, providers=config.providers, remote=config.remote)
     total = source.expected_frames()
     progress = ProgressLine(total, enabled=not config.quiet)
@@ -54,7 +53,7 @@ def run_recorded(config: RecordedRunConfig, viz: Any = None) -> int:
 
     def on_step(slam: Any, result: Any) -> None:
         if result.frame_index == 0:
-            announce(PROGRAM, "frames")
+            announce("frames")
         progress.update(slam, result)
         if shown is not None:
             shown.step(slam, result)
@@ -120,9 +119,9 @@ def finish_run(
     summary["max_view_num_reached_at_frame"] = sequence.cap_frame
     summary.update(bad_frame_summary(source))
     names = source.view_names() if hasattr(source, "view_names") else []
-    announce(PROGRAM, "write")
+    announce("write")
     write_output_folder(collect_results(slam, names, summary), config.output)  # stop signals wait for it
-    announce(PROGRAM, "done")
+    announce("done")
     if not config.quiet:
         stats = slam.stats()
         log.info(
@@ -152,7 +151,7 @@ def final_pgo(slam: Any) -> bool:
     """The full PGO at the end; True when a second stop signal abandoned it (poses as before it)."""
     try:
         with stop_signals().abandonable():
-            announce(PROGRAM, "final-pgo")
+            announce("final-pgo")
             slam.finish()
     except Abandoned:
         log.info("second stop: final PGO abandoned, writing the poses from before it")
