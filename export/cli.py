@@ -14,7 +14,7 @@ from pathlib import Path
 from vista_edge.contract import PRECISIONS, ROLES
 from vista_edge.entry import run_entry_point
 from vista_edge.errors import ConfigError
-from vista_edge.progress_bar import ProgressBar
+from vista_edge.progress import StepBar
 from vista_edge.stop import stop_signals
 from vista_edge.versions import add_version_argument, runtime_lines
 
@@ -135,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
     if args.calibration_images is not None and args.precision != "int8":
         raise ConfigError(f"--calibration-images applies to --precision int8 only (not {args.precision})")
     claimed = check_export_folder(output, args.overwrite)  # before the checkpoint loads: a refusal costs nothing
-    progress = ProgressBar(export_steps(args), PROGRAM, enabled=args.progress)
+    progress = StepBar(export_steps(args), PROGRAM, enabled=args.progress)
     try:
         pairs: tuple = ()
         if args.calibration_images is not None:

@@ -50,11 +50,11 @@ from vista_edge.output_folder import (
 )
 from vista_edge.phases import announce
 from vista_edge.preprocess import normalize
-from vista_edge.progress_bar import ProgressBar
+from vista_edge.progress import StepBar
 from vista_edge.staging import STAGING_MARK, publish, staged_folder
 from vista_edge.stop import stop_signals
 
-Progress = Callable[[str], None]  # `print`, or a ProgressBar, which also shows each stage as it runs
+Progress = Callable[[str], None]  # `print`, or a StepBar, which also shows each stage as it runs
 
 
 @dataclass(frozen=True)
@@ -83,12 +83,12 @@ def stage(progress: Progress, name: str) -> Iterator[None]:
     """One progress line per stage, with its wall time; a stop signal that an import swallowed ends it here."""
     stop_signals().check()
     announce(name)
-    if isinstance(progress, ProgressBar):
+    if isinstance(progress, StepBar):
         progress.begin(name)
     start = time.perf_counter()
     yield
     progress(f"{name:<28} {time.perf_counter() - start:7.1f} s")
-    if isinstance(progress, ProgressBar):
+    if isinstance(progress, StepBar):
         progress.advance()
 
 
@@ -161,10 +161,10 @@ def _export(
                     if role == POINT_HEAD and request.precision == "int8"
                     else ()
                 )
-                if isinstance(progress, ProgressBar):
+                if isinstance(progress, StepBar):
                     progress.note(f"export {role}: trace")
                 traced = trace_to_onnx(role, model)
-                if isinstance(progress, ProgressBar) and request.precision != "fp32":
+                if isinstance(progress, StepBar) and request.precision != "fp32":
                     progress.note(f"export {role}: {'quantise' if request.precision == 'int8' else 'convert'}")
                 proto = convert(traced, request.precision, calibration)
                 del traced

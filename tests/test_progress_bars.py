@@ -1,18 +1,23 @@
-"""Progress bars of `vista-export` and `vista-edge vocab build`: on a terminal only, or plain lines when asked."""
+"""Progress bars of `vista-export` and `vista-edge vocab build`: tqdm on a terminal, plain lines off one when asked."""
 
 from __future__ import annotations
 
 import io
+import logging
 import os
 import pty
+import re
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 from conftest import REPO
 from test_loops_cli import _write_images
 
-from vista_edge.progress_bar import ProgressBar
+from runtime.cli.progress import ProgressLine
+from vista_edge.program import StderrHandler, configure
+from vista_edge.progress import StepBar
 
 BIN = Path(sys.executable).parent
 
@@ -50,7 +55,7 @@ def test_export_draws_a_bar_of_its_stages_on_a_terminal(tmp_path: Path) -> None:
     lines = written.replace(b"\r\n", b"\n").split(b"\n")
     stage_line = next(line for line in lines if b"export decoder (fp32)  " in line)
     shown = stage_line.rsplit(b"\r", 1)[-1]  # what the terminal keeps of the line: the bar was cleared first
-    assert shown.startswith(b"\x1b[Kexport decoder (fp32)") and b"vista-export [" not in shown
+    assert shown.startswith(b"export decoder (fp32)") and b"vista-export [" not in shown
     assert lines[-2].endswith(b"use it with OnnxFrontend('" + str(tmp_path / "tiny").encode() + b"')")
 
 
@@ -96,7 +101,7 @@ def test_vocab_build_with_progress_on_a_pipe_writes_plain_lines(tmp_path: Path) 
 
 def test_plain_lines_stay_few_on_long_jobs() -> None:
     stream = io.StringIO()
-    bar = ProgressBar(1000, "job", enabled=True, stream=stream)
+    bar = StepBar(1000, "job", enabled=True, stream=stream)
     for k in range(1000):
         bar.begin(f"item {k}")
         bar.advance()
@@ -110,14 +115,69 @@ class Terminal(io.StringIO):
         return True
 
 
-def test_echo_clears_the_bar_prints_and_redraws(capsys) -> None:
+def test_echo_clears_the_bar_prints_and_redraws(capsys, monkeypatch) -> None:
     stream = Terminal()
-    bar = ProgressBar(2, "job", stream=stream)
+    monkeypatch.setattr(sys, "stderr", stream)  # the bar's terminal, shared with stdout as on a real one
+    bar = StepBar(2, "job")
     bar.begin("first")
     bar.echo("a line")
     bar.advance()
     bar.close()
     assert capsys.readouterr().out == "a line\n"
+    drawn = stream.getvalue().split("\r")
+    assert drawn[1] == "job [--------------------] 0/2 " and drawn[2].startswith("job [--------------------] 0/2 first")
+    cleared = [k for k, part in enumerate(drawn) if part and not part.strip()]  # the line blanked: echo, close
+    redrawn = next(part for part in drawn[cleared[0] + 1 :] if part)
+    assert len(cleared) == 2 and redrawn.startswith("job [--------------------] 0/2 first")
+    assert any(re.match(r"job \[#{10}-{10}\] 1/2 first", part) for part in drawn) and drawn[-1] == ""
+
+
+class _Slam:
+    """What the progress line reads of a run: `stats()`."""
+
+    def __init__(self) -> None:
+        self.frames = 0
+
+    def stats(self) -> SimpleNamespace:
+        return SimpleNamespace(frames=self.frames, keyframes=3, loops_accepted=1, last_pgo_seconds=0.01)
+
+
+def _run_frames(progress: ProgressLine, frames: int) -> None:
+    slam = _Slam()
+    for index in range(frames):
+        slam.frames = index + 1
+        progress.update(slam, SimpleNamespace(frame_index=index))
+    progress.close()
+
+
+def test_the_recorded_run_off_a_terminal_prints_a_plain_line_every_100_frames() -> None:
+    stream = io.StringIO()
+    _run_frames(ProgressLine(250, stream=stream), 250)
+    lines = stream.getvalue().splitlines()
+    pattern = r"\[(\d+)/250\] +(\d+)% +[\d.]+ fps \| keyframes 3 \| loops 1 \| last PGO 0\.01 s"
+    assert [re.fullmatch(pattern, line).groups() for line in lines] == [("100", "40"), ("200", "80")]
+    assert "\r" not in stream.getvalue() and "\x1b" not in stream.getvalue()
+
+
+def test_the_recorded_run_on_a_terminal_keeps_its_last_bar_and_prints_log_lines_above_it(monkeypatch) -> None:
+    stream = Terminal()
+    monkeypatch.setattr(sys, "stderr", stream)
+    configure()
+    try:
+        progress = ProgressLine(4)
+        slam = _Slam()
+        slam.frames = 1
+        progress.update(slam, SimpleNamespace(frame_index=0))
+        logging.getLogger("runtime.sources.recorded").warning("skipping bad frame 2")
+        _run_frames(progress, 4)
+    finally:
+        root = logging.getLogger()
+        handlers = [handler for handler in root.handlers if isinstance(handler, StderrHandler)]
+        for handler in handlers:
+            root.removeHandler(handler)
+    assert len(handlers) == 1  # the channel's handler is back once the bar is gone
     drawn = stream.getvalue()
-    assert drawn.startswith("\rjob [--------------------] 0/2 first") and "\r\033[K" in drawn
-    assert "] 1/2 first" in drawn and drawn.endswith("\r\033[K")
+    before, after = drawn.split("vista-edge: warning: skipping bad frame 2\n")  # once, on a line of its own
+    assert before.startswith("\r[0/4]   0% ") and not before.split("\r")[-1].strip()
+    last = after.split("\r")[-1]  # what stays on the terminal
+    assert re.fullmatch(r"\[4/4\] 100% +[\d.]+ fps \| keyframes 3 \| loops 1 \| last PGO 0\.01 s\n", last)

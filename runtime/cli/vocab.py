@@ -45,10 +45,10 @@ def run(args: argparse.Namespace) -> int:
     import cv2
 
     from vista_edge.loops import save_vocabulary, train_vocabulary
-    from vista_edge.progress_bar import ProgressBar
+    from vista_edge.progress import StepBar
 
     paths = expand_images(args.images)
-    progress = ProgressBar(len(paths) + 2, COMMAND, enabled=args.progress)  # images, clustering, writing
+    progress = StepBar(len(paths) + 2, COMMAND, enabled=args.progress)  # images, clustering, writing
     try:
         extractor = cv2.ORB_create()
         descriptor_sets = [image_descriptors(path, extractor, progress) for path in paths]

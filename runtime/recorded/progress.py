@@ -1,14 +1,18 @@
 """The progress line of recorded runs: frames done / total, FPS, keyframes, loops, last PGO time.
 
-Redrawn in place on a terminal (at most 10 times a second); on a pipe or log file one line
-every 100 frames, so logs stay readable.
+On a terminal the line is tqdm's (`vista_edge.progress.terminal_bar`), redrawn at most 10 times a
+second, with the run's log lines printed above it; on a pipe or log file the same text is one
+plain line every 100 frames, so logs stay readable.
 """
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 from typing import Any, TextIO
+
+from vista_edge.progress import is_terminal, terminal_bar
 
 REDRAW_SECONDS = 0.1
 LOG_EVERY_FRAMES = 100
@@ -21,34 +25,42 @@ class ProgressLine:
         self.total = total
         self.enabled = enabled
         self.stream = stream or sys.stderr
-        self.tty = self.stream.isatty()
+        self.tty = is_terminal(self.stream)
         self._start = time.perf_counter()
-        self._last_draw = 0.0
-        self._drawn = False
+        self._redirect = contextlib.ExitStack()
+        self._bar: Any = None
+        if enabled and self.tty:
+            bar_format = "[{n_fmt}/{total_fmt}] {percentage:3.0f}% {desc}" if total else "[{n_fmt}] {desc}"
+            self._bar = terminal_bar(self.stream, self._redirect, bar_format, total=total, mininterval=REDRAW_SECONDS)
 
-    def text(self, slam: Any) -> str:
+    def stats(self, slam: Any) -> str:
+        """`14.2 fps | keyframes 3 | loops 0 | last PGO 0.01 s`"""
         stats = slam.stats()
         elapsed = max(time.perf_counter() - self._start, 1e-9)
-        done = f"{stats.frames}/{self.total}" if self.total else f"{stats.frames}"
-        percent = f" {100 * stats.frames / self.total:3.0f}%" if self.total else ""
         return (
-            f"[{done}]{percent} {stats.frames / elapsed:5.1f} fps | keyframes {stats.keyframes} | "
+            f"{stats.frames / elapsed:5.1f} fps | keyframes {stats.keyframes} | "
             f"loops {stats.loops_accepted} | last PGO {stats.last_pgo_seconds:.2f} s"
         )
+
+    def text(self, slam: Any) -> str:
+        """The plain line: `[100/150]  67%  14.2 fps | keyframes 3 | loops 0 | last PGO 0.01 s`"""
+        frames = slam.stats().frames
+        done = f"{frames}/{self.total}" if self.total else f"{frames}"
+        percent = f" {100 * frames / self.total:3.0f}%" if self.total else ""
+        return f"[{done}]{percent} {self.stats(slam)}"
 
     def update(self, slam: Any, result: Any) -> None:
         if not self.enabled:
             return
-        now = time.perf_counter()
-        if self.tty:
-            if now - self._last_draw >= REDRAW_SECONDS or (self.total and result.frame_index + 1 >= self.total):
-                self.stream.write("\r" + self.text(slam) + "\033[K")
-                self.stream.flush()
-                self._last_draw, self._drawn = now, True
+        if self._bar is not None:
+            self._bar.set_description_str(self.stats(slam), refresh=False)
+            self._bar.update(result.frame_index + 1 - self._bar.n)  # drawn when REDRAW_SECONDS have passed
         elif (result.frame_index + 1) % LOG_EVERY_FRAMES == 0:
             self.stream.write(self.text(slam) + "\n")
 
     def close(self) -> None:
-        if self.enabled and self.tty and self._drawn:
-            self.stream.write("\n")
-            self._drawn = False
+        """The bar stays with its last numbers; later lines go below it."""
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+        self._redirect.close()
