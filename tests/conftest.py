@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import logging
 import os
 import shutil
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
+from vista_edge.program import StderrHandler, configure
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "samples" / "loop2_short"
@@ -40,6 +44,17 @@ def own_working_directory(tmp_path_factory: pytest.TempPathFactory, monkeypatch:
     folder = tmp_path_factory.mktemp("cwd")
     monkeypatch.chdir(folder)
     return folder
+
+
+@pytest.fixture
+def channel() -> Iterator[None]:
+    """Lines on stderr as an entry point prints them (`vista_edge.program.configure`), for a test that
+    calls a library function directly; the handler is taken off the root logger afterwards."""
+    configure()
+    yield
+    root = logging.getLogger()
+    for handler in [handler for handler in root.handlers if isinstance(handler, StderrHandler)]:
+        root.removeHandler(handler)
 
 
 def write_short_tum(folder: Path, frames: int) -> Path:

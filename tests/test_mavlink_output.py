@@ -161,7 +161,7 @@ def test_serial_over_a_pty_pair():
     assert reader.of_type("HEARTBEAT")
 
 
-def test_missing_serial_port_warns_and_keeps_running(capsys):
+def test_missing_serial_port_warns_and_keeps_running(capsys, channel):
     output = MavlinkOutput(MavlinkConfig(parse_endpoint("/dev/ttyVISTA_absent:57600")))
     stream(output, 3)
     time.sleep(0.1)
@@ -172,7 +172,7 @@ def test_missing_serial_port_warns_and_keeps_running(capsys):
     assert output.latency.summary().count == 0
 
 
-def test_unplugged_serial_port_is_reopened(capsys):
+def test_unplugged_serial_port_is_reopened(capsys, channel):
     master, slave = os.openpty()
     output = MavlinkOutput(MavlinkConfig(parse_endpoint(f"{os.ttyname(slave)}:921600")))
     output.link._fail(output.link._transport, OSError("device disconnected"))  # what an unplug raises
@@ -308,7 +308,7 @@ def test_vision_messages_skip_lost_frames(udp_pair):
     assert output.counts.skipped_lost == 2
 
 
-def test_px4_gets_odometry_even_in_vision_mode(udp_pair, capsys):
+def test_px4_gets_odometry_even_in_vision_mode(udp_pair, capsys, channel):
     sock, port = udp_pair
     output = MavlinkOutput(MavlinkConfig(parse_endpoint(f"udpout:127.0.0.1:{port}"), messages="vision"))
     connect_as_flight_controller(sock, autopilot=mavlink2.MAV_AUTOPILOT_PX4)

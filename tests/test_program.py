@@ -6,19 +6,7 @@ import logging
 import subprocess
 import sys
 
-import pytest
-
 from vista_edge.program import PROGRAM, StderrHandler, command, command_logger, configure
-
-
-@pytest.fixture
-def channel():
-    """The channel as an entry point sets it up; our handler is taken off the root logger afterwards."""
-    configure()
-    yield
-    root = logging.getLogger()
-    for handler in [handler for handler in root.handlers if isinstance(handler, StderrHandler)]:
-        root.removeHandler(handler)
 
 
 def test_each_level_keeps_its_one_line_format(channel, capsys) -> None:

@@ -15,8 +15,8 @@ from types import SimpleNamespace
 from conftest import REPO
 from test_loops_cli import _write_images
 
-from runtime.cli.progress import ProgressLine
-from vista_edge.program import StderrHandler, configure
+from runtime.recorded.progress import ProgressLine
+from vista_edge.program import StderrHandler
 from vista_edge.progress import StepBar
 
 BIN = Path(sys.executable).parent
@@ -159,25 +159,21 @@ def test_the_recorded_run_off_a_terminal_prints_a_plain_line_every_100_frames() 
     assert "\r" not in stream.getvalue() and "\x1b" not in stream.getvalue()
 
 
-def test_the_recorded_run_on_a_terminal_keeps_its_last_bar_and_prints_log_lines_above_it(monkeypatch) -> None:
+def test_the_recorded_run_on_a_terminal_keeps_its_last_bar_and_prints_log_lines_above_it(monkeypatch, channel) -> None:
     stream = Terminal()
     monkeypatch.setattr(sys, "stderr", stream)
-    configure()
-    try:
-        progress = ProgressLine(4)
-        slam = _Slam()
-        slam.frames = 1
-        progress.update(slam, SimpleNamespace(frame_index=0))
-        logging.getLogger("runtime.sources.recorded").warning("skipping bad frame 2")
-        _run_frames(progress, 4)
-    finally:
-        root = logging.getLogger()
-        handlers = [handler for handler in root.handlers if isinstance(handler, StderrHandler)]
-        for handler in handlers:
-            root.removeHandler(handler)
-    assert len(handlers) == 1  # the channel's handler is back once the bar is gone
+    progress = ProgressLine(4)
+    slam = _Slam()
+    slam.frames = 1
+    progress.update(slam, SimpleNamespace(frame_index=0))
+    logging.getLogger("runtime.sources.recorded").warning("skipping bad frame 2")
+    _run_frames(progress, 4)
+    ours = [handler for handler in logging.getLogger().handlers if isinstance(handler, StderrHandler)]
+    assert len(ours) == 1  # the channel's handler is back once the bar is gone
     drawn = stream.getvalue()
     before, after = drawn.split("vista-edge: warning: skipping bad frame 2\n")  # once, on a line of its own
     assert before.startswith("\r[0/4]   0% ") and not before.split("\r")[-1].strip()
-    last = after.split("\r")[-1]  # what stays on the terminal
-    assert re.fullmatch(r"\[4/4\] 100% +[\d.]+ fps \| keyframes 3 \| loops 1 \| last PGO 0\.01 s\n", last)
+    last = after.split("\r")[-1]  # what stays on the terminal (padded with spaces over a longer drawing)
+    assert last.endswith("\n") and re.fullmatch(
+        r"\[4/4\] 100% +[\d.]+ fps \| keyframes 3 \| loops 1 \| last PGO 0\.01 s", last.rstrip()
+    )

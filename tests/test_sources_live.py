@@ -179,7 +179,7 @@ def test_check_mode_reports_what_the_driver_did_not_take():
     assert len(warnings) == 1 and "320x480" in warnings[0]
 
 
-def test_grabber_hands_over_latest_frames_and_reconnects_after_an_unplug(capsys):
+def test_grabber_hands_over_latest_frames_and_reconnects_after_an_unplug(capsys, channel):
     captures = [FakeCapture(unplug_after=20), FakeCapture()]
     opened = []
 

@@ -79,7 +79,7 @@ def test_malformed_tum_listing(tmp_path: Path) -> None:
         open_tum(tmp_path)
 
 
-def test_an_undecodable_image_is_a_bad_frame_not_an_exception(tmp_path: Path, capsys) -> None:
+def test_an_undecodable_image_is_a_bad_frame_not_an_exception(tmp_path: Path, capsys, channel) -> None:
     (tmp_path / "bad.png").write_bytes(b"not a png")
     source = open_images(str(tmp_path / "*.png"))
     assert list(source) == [] and source.bad_frames == 1  # the only frame: more than the share, so it ends

@@ -6,7 +6,7 @@ printed meanwhile go through `echo` (`tqdm.write`), which clears the bar, prints
 and the run's log lines go above it too (`tqdm.contrib.logging`). Off a terminal (a pipe, a log
 file, journald) it draws nothing, unless asked for (`--progress`): then it writes plain lines, one
 per step and at most about 20 in all, with no carriage return or escape code. tqdm is imported only
-for a terminal. The recorded run's frame counter is `runtime.cli.progress.ProgressLine`.
+for a terminal. The recorded run's frame counter is `runtime.recorded.progress.ProgressLine`.
 """
 
 from __future__ import annotations
