@@ -46,15 +46,21 @@ def own_working_directory(tmp_path_factory: pytest.TempPathFactory, monkeypatch:
     return folder
 
 
-@pytest.fixture
-def channel() -> Iterator[None]:
-    """Lines on stderr as an entry point prints them (`vista_edge.program.configure`), for a test that
-    calls a library function directly; the handler is taken off the root logger afterwards."""
-    configure()
+@pytest.fixture(autouse=True)
+def no_channel_left() -> Iterator[None]:
+    """An entry point called in-process leaves its stderr handler behind: take it off after each test,
+    so that no later test sees lines it did not set up (`channel`)."""
     yield
     root = logging.getLogger()
     for handler in [handler for handler in root.handlers if isinstance(handler, StderrHandler)]:
         root.removeHandler(handler)
+
+
+@pytest.fixture
+def channel() -> None:
+    """Lines on stderr as an entry point prints them (`vista_edge.program.configure`), for a test that
+    calls a library function directly."""
+    configure()
 
 
 def write_short_tum(folder: Path, frames: int) -> Path:

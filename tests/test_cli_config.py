@@ -158,6 +158,7 @@ def test_live_summary_records_the_retrieval(short_tum: Path, tmp_path: Path) -> 
     result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, env=env, timeout=180, check=False)
     assert result.returncode == 0, result.stderr
     assert "vocab_path" not in result.stderr  # the live preset's vocabulary is missing: quietly tokens
+    assert "providers:" not in result.stderr  # -q reaches the keyframe process too (vista_edge.program.levels)
     live = json.loads((tmp_path / "run" / "live_summary.json").read_text())["loop_retrieval"]
     assert live["retrieval"] == "tokens" and live["fallback"].endswith("not found")
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["loop_retrieval"] == live

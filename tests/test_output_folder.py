@@ -44,7 +44,7 @@ def test_a_released_folder_can_be_claimed_again(tmp_path: Path) -> None:
     lock.release()
 
 
-def test_an_earlier_run_is_removed_only_with_overwrite(tmp_path: Path, capsys) -> None:
+def test_an_earlier_run_is_removed_only_with_overwrite(tmp_path: Path, capsys, channel) -> None:
     for name in ("summary.json", "live_poses.csv", ".live_summary.json.tmp"):
         (tmp_path / name).write_text("old")
     with pytest.raises(OutputError, match="--overwrite"):

@@ -6,7 +6,7 @@ import logging
 import subprocess
 import sys
 
-from vista_edge.program import PROGRAM, StderrHandler, command, command_logger, configure
+from vista_edge.program import PROGRAM, StderrHandler, command, command_logger, configure, levels
 
 
 def test_each_level_keeps_its_one_line_format(channel, capsys) -> None:
@@ -60,3 +60,19 @@ def test_the_handler_writes_to_the_stderr_of_the_moment() -> None:
 
 def test_sub_commands_derive_their_names_from_the_program() -> None:
     assert PROGRAM == "vista-edge" and command("doctor") == "vista-edge doctor"
+
+
+def test_a_spawned_process_takes_over_the_levels_of_the_run(channel, capsys) -> None:
+    """-q and --verbose reach the keyframe process: `configure(levels=levels())` there."""
+    providers = logging.getLogger("vista_edge.providers")
+    providers.setLevel(logging.WARNING)  # -q
+    try:
+        taken = levels()
+        assert taken["vista_edge.providers"] == logging.WARNING and taken["vista_edge"] == logging.INFO
+        providers.setLevel(logging.NOTSET)  # as in a fresh process
+        configure(levels=taken)
+        providers.info("providers: encoder, decoder, point_head run on cpu")
+        providers.warning("cuda skipped: not in this onnxruntime build")
+        assert capsys.readouterr().err == "vista-edge: warning: cuda skipped: not in this onnxruntime build\n"
+    finally:
+        providers.setLevel(logging.NOTSET)

@@ -5,9 +5,10 @@ An entry point (`vista_edge.entry`) calls `configure` once: one handler on the r
 each record as one line, `vista-edge: message`, `vista-edge: warning: message` or
 `vista-edge: error: message` by its level, so a line reads the same whichever module, thread or
 process it comes from. A process the run spawns (the keyframe process, the view) starts with
-logging unset and calls `configure` itself. The handler writes to whatever `sys.stderr` is when the
-line goes out, so a `--log-file` tee and a test's capture both see it. Results (doctor's table,
-eval's numbers, export's stage lines) go to stdout with `print`, not here.
+logging unset and calls `configure` itself; the keyframe process takes the parent's `levels()`
+(-q, --verbose). The handler writes to whatever `sys.stderr` is when the line goes out, so a
+`--log-file` tee and a test's capture both see it. Results (doctor's table, eval's numbers,
+export's stage lines) go to stdout with `print`, not here.
 """
 
 from __future__ import annotations
@@ -61,9 +62,19 @@ class StderrHandler(logging.StreamHandler):
         pass
 
 
-def configure(program: str = PROGRAM) -> None:
+def levels() -> dict[str, int]:
+    """The levels set on our loggers in this process (-q, --verbose), for a spawned process's `configure`."""
+    loggers = logging.Logger.manager.loggerDict.items()
+    return {
+        name: logger.level
+        for name, logger in loggers
+        if isinstance(logger, logging.Logger) and name.split(".")[0] in PACKAGES and logger.level
+    }
+
+
+def configure(program: str = PROGRAM, levels: dict[str, int] | None = None) -> None:
     """Install the one stderr handler for `program` (replacing one installed before, as a second
-    in-process run does) and let our packages print from INFO up."""
+    in-process run does) and let our packages print from INFO up, or from the given `levels`."""
     root = logging.getLogger()
     for handler in [handler for handler in root.handlers if isinstance(handler, StderrHandler)]:
         root.removeHandler(handler)
@@ -72,3 +83,5 @@ def configure(program: str = PROGRAM) -> None:
     root.addHandler(handler)
     for name in PACKAGES:
         logging.getLogger(name).setLevel(logging.INFO)
+    for name, level in (levels or {}).items():
+        logging.getLogger(name).setLevel(level)

@@ -184,9 +184,9 @@ def _fixed_mmap_threshold() -> None:
         pass
 
 
-def child_main(conn: Any, job: KeyframeJob, parent: int) -> None:
+def child_main(conn: Any, job: KeyframeJob, parent: int, levels: dict[str, int] | None = None) -> None:
     ignore_stops()
-    configure()  # a spawned process starts with logging unset: its warnings read as the parent's
+    configure(levels=levels)  # a spawned process starts with logging unset: its lines read as the parent's
     _fixed_mmap_threshold()
     threading.Thread(target=_watch_parent, args=(parent,), name="keyframe-parent", daemon=True).start()
     try:

@@ -56,6 +56,7 @@ from runtime.keyframes.protocol import (
 )
 from runtime.sources.base import Frame
 from vista_edge.errors import KeyframeProcessError
+from vista_edge.program import levels
 from vista_edge.stop import stops_blocked
 
 START_TIMEOUT_S = 300.0  # loading a full-size model on a slow robot
@@ -79,7 +80,7 @@ class KeyframeProcess:
         context = multiprocessing.get_context("spawn")
         self._conn, child_conn = context.Pipe()
         self._process = context.Process(
-            target=child_main, args=(child_conn, job, os.getpid()), name="vista-keyframes", daemon=True
+            target=child_main, args=(child_conn, job, os.getpid(), levels()), name="vista-keyframes", daemon=True
         )
         from multiprocessing import resource_tracker
 
