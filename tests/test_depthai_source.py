@@ -42,7 +42,7 @@ class FakeDevicePipeline:
         self.stopped = True
 
 
-def test_an_unplugged_oak_is_retried_until_it_is_back(monkeypatch, capsys):
+def test_an_unplugged_oak_is_retried_until_it_is_back(monkeypatch, capsys, channel):
     monkeypatch.setattr(depthai_source, "RECONNECT_S", 0.01)
     monkeypatch.setattr(dai.Device, "getAllAvailableDevices", staticmethod(lambda: ["oak"]))
     started = threading.Event()
