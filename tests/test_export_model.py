@@ -98,4 +98,6 @@ def test_rope_scores_depend_only_on_position_difference(seed: int, shift_y: int,
         rq, rk = rope(q.expand(1, 1, 2, 64)), rope(k.expand(1, 1, 2, 64))
         torch.testing.assert_close(rq.norm(dim=-1), q.norm(dim=-1).expand(1, 1, 2))
         scores.append(float((rq[0, 0, 0] * rk[0, 0, 1]).sum()))
-    assert scores[0] == pytest.approx(scores[1], rel=1e-5, abs=1e-6)
+    # the angle tables are float32 (the official numerics): a score moves by float32 rounding times |q||k|
+    tolerance = 1e-6 * float(q.norm() * k.norm())
+    assert scores[0] == pytest.approx(scores[1], rel=1e-5, abs=tolerance)

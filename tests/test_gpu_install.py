@@ -106,8 +106,9 @@ def test_a_run_whose_gpu_provider_falls_back_says_why_in_one_line(gpu_venv, tmp_
     assert done.returncode == 0, done.stderr
     causes = [line for line in done.stderr.splitlines() if "cuda skipped" in line]
     assert causes == [
-        "vista-edge: cuda skipped for encoder, decoder, point_head: no NVIDIA driver (libcuda.so.1 not found): "
-        "install NVIDIA driver >= 580 on a machine with an NVIDIA GPU, or run on the CPU: --providers cpu"
+        "vista-edge: warning: cuda skipped for encoder, decoder, point_head: "
+        "no NVIDIA driver (libcuda.so.1 not found): install NVIDIA driver >= 580 on a machine with an NVIDIA GPU, "
+        "or run on the CPU: --providers cpu"
     ]
     assert not [marker for marker in RAW_LOG if marker in done.stdout + done.stderr]
     assert (tmp_path / "out" / "trajectory_tum.txt").is_file()
