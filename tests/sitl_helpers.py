@@ -24,17 +24,17 @@ SITL_DIR = SHARED / "tools" / "sitl"
 GCS_PORT_BASE = 5760
 JSON_PORT_BASE = 9002  # `--model JSON`: SITL sends its servo packets here (+ 10 per instance)
 STARTUP_TIMEOUT_S = 60.0
-README = REPO / "README.md"
-# The README block of ArduPilot parameters starts after this line.
-README_PARAMETERS_MARK = "ArduPilot parameters for vista-edge as the only position source"
+FLIGHT_CONTROLLER_DOC = REPO / "docs" / "flight-controller.md"
+# The documented block of ArduPilot parameters starts after this line.
+PARAMETERS_MARK = "ArduPilot parameters for vista-edge as the only position source"
 
 
-def readme_ardupilot_parameters() -> dict[str, float]:
-    """The `NAME VALUE` lines of the README's ArduPilot parameter block (the one users paste)."""
-    text = README.read_text()
-    _, found, rest = text.partition(README_PARAMETERS_MARK)
+def documented_ardupilot_parameters() -> dict[str, float]:
+    """The `NAME VALUE` lines of docs/flight-controller.md's ArduPilot parameter block (the one users paste)."""
+    text = FLIGHT_CONTROLLER_DOC.read_text()
+    _, found, rest = text.partition(PARAMETERS_MARK)
     if not found:
-        raise AssertionError(f"README has no {README_PARAMETERS_MARK!r} block")
+        raise AssertionError(f"{FLIGHT_CONTROLLER_DOC} has no {PARAMETERS_MARK!r} block")
     block = rest.split("```", 2)[1]
     parameters = {}
     for line in block.splitlines():
@@ -45,10 +45,10 @@ def readme_ardupilot_parameters() -> dict[str, float]:
 
 
 def companion_parameters() -> dict[str, float]:
-    """The README's block with its SERIAL2 (the port a user wires) as SITL's SERIAL1, where tests connect."""
+    """The documented block with its SERIAL2 (the port a user wires) as SITL's SERIAL1, where tests connect."""
     return {
         ("SERIAL1_PROTOCOL" if name.startswith("SERIAL") else name): value
-        for name, value in readme_ardupilot_parameters().items()
+        for name, value in documented_ardupilot_parameters().items()
     }
 
 

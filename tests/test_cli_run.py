@@ -156,7 +156,7 @@ def readme_sample_command() -> list[str]:
 
 @pytest.mark.slow
 def test_the_readme_sample_first_then_the_runs_that_use_the_default_folder(short_tum: Path) -> None:
-    """The README's two commands in order: its sample writes out/sample, then every default-folder case still holds."""
+    """The README's sample command, then runs without -o: out/sample is written, every default-folder case holds."""
     os.symlink(REPO / "samples", "samples")  # the README's command is relative to the repository root
     sample = subprocess.run(readme_sample_command(), capture_output=True, text=True, timeout=900, check=False)
     assert sample.returncode == 0, sample.stderr

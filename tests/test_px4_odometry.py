@@ -1,4 +1,4 @@
-"""vista-edge's ODOMETRY read the way PX4 reads it (no PX4 SITL here: see README "First flight").
+"""vista-edge's ODOMETRY read the way PX4 reads it (no PX4 SITL here: see docs/flight-controller.md, "PX4").
 
 `px4_visual_odometry` restates, field by field, what PX4 1.15+ takes from an ODOMETRY message
 (`mavlink_receiver.cpp`, `handle_message_odometry` → the `vehicle_visual_odometry` topic EKF2
@@ -29,6 +29,7 @@ from runtime.stream.sample import PoseSample
 # The upper-right triangle of a row-major 6x6 matrix holds its diagonal at these indices.
 DIAGONAL = (0, 6, 11, 15, 18, 20)
 FRAME_S = 1 / 30  # a camera's pace (vista-edge caps the stream at 50 Hz)
+FLIGHT_CONTROLLER_DOC = REPO / "docs" / "flight-controller.md"
 PX4_PARAMETERS_MARK = "PX4 parameters for vista-edge as the only position source"
 VISUAL = {
     mavlink2.MAV_ESTIMATOR_TYPE_UNKNOWN,
@@ -79,10 +80,10 @@ def px4_quality_passes(quality: int, minimum: int) -> bool:
     return minimum <= 0 or quality >= minimum
 
 
-def readme_px4_parameters() -> dict[str, float]:
-    """The `NAME VALUE` lines of the README's PX4 parameter block."""
-    _, found, rest = (REPO / "README.md").read_text().partition(PX4_PARAMETERS_MARK)
-    assert found, f"README has no {PX4_PARAMETERS_MARK!r} block"
+def documented_px4_parameters() -> dict[str, float]:
+    """The `NAME VALUE` lines of docs/flight-controller.md's PX4 parameter block."""
+    _, found, rest = FLIGHT_CONTROLLER_DOC.read_text().partition(PX4_PARAMETERS_MARK)
+    assert found, f"{FLIGHT_CONTROLLER_DOC} has no {PX4_PARAMETERS_MARK!r} block"
     block = rest.split("```", 2)[1]
     lines = (re.match(r"^([A-Z][A-Z0-9_]+)\s+(-?[0-9.]+)\b", line.strip()) for line in block.splitlines())
     return {m.group(1): float(m.group(2)) for m in lines if m}
@@ -212,7 +213,7 @@ def test_a_lost_frame_never_reaches_px4_whose_default_would_fuse_it(px4):
 
 def test_the_readme_px4_block_drops_lost_frames_and_floors_at_the_measured_noise(px4):
     output, reader = px4.output, px4.reader
-    parameters = readme_px4_parameters()
+    parameters = documented_px4_parameters()
     output.submit(tracked_sample(0))
     reader.pump(0.3)
     (tracked,) = (px4_visual_odometry(m) for m in reader.of_type("ODOMETRY"))

@@ -9,15 +9,23 @@ from pathlib import Path
 from conftest import REPO
 
 
-def readme_blocks() -> list[str]:
-    """The code blocks of the README's Set up section, in order."""
-    setup = (REPO / "README.md").read_text().split("## Set up", 1)[1].split("\n## ", 1)[0]
-    return [block.strip() for block in setup.split("```")[1::2]]
+def readme_blocks(section: str) -> list[str]:
+    """The code blocks of one README section ("Set up", "Develop"), in order."""
+    text = (REPO / "README.md").read_text().split(f"\n## {section}\n", 1)[1].split("\n## ", 1)[0]
+    return [block.strip() for block in text.split("```")[1::2]]
+
+
+def test_the_readme_has_one_set_up_command_and_one_test_command() -> None:
+    """A fresh machine needs two lines: Set up's install-and-sample command, Develop's test command."""
+    (install,) = readme_blocks("Set up")
+    (tests,) = readme_blocks("Develop")
+    assert install.startswith("python3.11 -m venv .venv && ") and "vista-edge --tum samples/" in install
+    assert "\n" not in install and "\n" not in tests and tests.endswith(".venv/bin/python -m pytest")
 
 
 def test_ci_runs_the_readmes_test_command_verbatim_with_the_ci_flag() -> None:
     ci = (REPO / ".ci" / "run").read_text().splitlines()
-    assert ci[-1] == readme_blocks()[1]
+    assert ci[-1] == readme_blocks("Develop")[0]
     assert "export VISTA_EDGE_CI=1" in ci
 
 
@@ -29,7 +37,7 @@ def test_the_chromium_step_neither_needs_root_nor_stops_the_command(tmp_path: Pa
     (bin_dir / "apt-get").write_text(f"#!/bin/sh\n: > {tmp_path / 'apt-get-ran'}\nexit 100\n")
     for tool in bin_dir.iterdir():
         tool.chmod(0o755)
-    chromium_step = readme_blocks()[1].split("; python3.11", 1)[0]
+    chromium_step = readme_blocks("Develop")[0].split("; python3.11", 1)[0]
     env = {**os.environ, "PATH": str(bin_dir)}  # no chromium on it, even where one is installed
     for user in ("non-root", "root whose install fails"):
         if user.startswith("root"):

@@ -1,7 +1,7 @@
-"""vista-edge's MAVLink stream fused by a real ArduCopter (4.7 SITL, EKF3), configured from the README.
+"""vista-edge's MAVLink stream fused by a real ArduCopter (4.7 SITL, EKF3), configured from docs/flight-controller.md.
 
 One SITL (its default `quad` model: the vehicle sits on its pad) serves every test here: it gets
-the README's ArduPilot parameter block over MAVLink, and vista-edge's `MavlinkOutput` talks to
+the documented ArduPilot parameter block over MAVLink, and vista-edge's `MavlinkOutput` talks to
 its SERIAL1 on loopback, exactly as a companion computer would.
 """
 
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from live_helpers import free_udp_port
 from pymavlink import mavutil
-from sitl_helpers import Sitl, readme_ardupilot_parameters, running_sitl
+from sitl_helpers import Sitl, documented_ardupilot_parameters, running_sitl
 
 from runtime.outputs.link import parse_endpoint
 from runtime.outputs.mavlink import GpsOrigin, MavlinkConfig, MavlinkOutput
@@ -35,7 +35,7 @@ def free_tcp_port() -> int:
 POSE_RATE_HZ = 30.0
 # Where the still camera sits in the local FRD frame: off the origin, so "follows the pose" is a real check.
 STILL_POSITION = np.array([0.4, -0.3, -0.2])
-ORIGIN = GpsOrigin(-35.363261, 149.165230, 584.0)  # the README's negative-latitude example
+ORIGIN = GpsOrigin(-35.363261, 149.165230, 584.0)  # the docs' negative-latitude example (docs/live.md)
 FUSED_TEXT = r"EKF3 IMU0 is using external nav data"
 
 
@@ -88,14 +88,14 @@ class Copter:
 
 @pytest.fixture(scope="module")
 def copter(tmp_path_factory) -> Iterator[Copter]:
-    """SITL configured from the README, with vista-edge's MAVLink output on its companion port.
+    """SITL configured from docs/flight-controller.md, with vista-edge's MAVLink output on its companion port.
 
     SERIAL2 is a TCP server too, for the `tcp:` link test.
     """
     port = free_udp_port()
     parameters = {
         ("SERIAL1_PROTOCOL" if name.startswith("SERIAL") else name): value
-        for name, value in readme_ardupilot_parameters().items()
+        for name, value in documented_ardupilot_parameters().items()
     }
     serial2 = free_tcp_port()
     workdir = tmp_path_factory.mktemp("sitl")

@@ -19,7 +19,7 @@ import pytest
 from flight_physics import GRAVITY, JsonBackend
 from live_helpers import free_udp_port
 from pymavlink import mavutil
-from sitl_helpers import JSON_PORT_BASE, free_instance, readme_ardupilot_parameters, running_sitl
+from sitl_helpers import JSON_PORT_BASE, documented_ardupilot_parameters, free_instance, running_sitl
 
 from runtime.outputs.link import parse_endpoint
 from runtime.outputs.mavlink import GpsOrigin, MavlinkConfig, MavlinkOutput
@@ -88,7 +88,7 @@ def test_a_moving_flight_stays_fused_and_follows_the_stream(tmp_path):
     port = free_udp_port()
     parameters = {
         ("SERIAL1_PROTOCOL" if name.startswith("SERIAL") else name): value
-        for name, value in readme_ardupilot_parameters().items()
+        for name, value in documented_ardupilot_parameters().items()
     }
     try:
         with running_sitl(tmp_path, f"udpclient:127.0.0.1:{port}", model="JSON:127.0.0.1", instance=instance) as sitl:

@@ -8,7 +8,7 @@ physics instant it shows, whatever the load; vista-edge's own processing then ta
 as on a vehicle. vista-edge runs its real live loop on them (spawned keyframe process, the
 scenes oracle as the network with metric passes and `--scale 1`, as a camera with a known
 scale; estimating the scale is tested in `test_live_scale.py`) and streams ODOMETRY to SITL's
-companion port, configured from the README (VISO_DELAY_MS from the latency measured here).
+companion port, configured from docs/flight-controller.md (VISO_DELAY_MS from the latency measured here).
 Judged through ArduCopter's telemetry, SITL's clock being physics time: EKF3 fuses external
 nav for the whole flight with its innovation test ratios below the gates, LOCAL_POSITION_NED
 follows the stream and, after one SE(3) fit of vista-edge's local frame onto the true one
@@ -71,7 +71,7 @@ def streamed_at(out, flight_s: np.ndarray) -> np.ndarray:
 
 
 def flight_parameters() -> dict[str, float]:
-    """The README's block on SITL's companion port, VISO_DELAY_MS from the latency this loop shows here."""
+    """The documented block on SITL's companion port, VISO_DELAY_MS from the latency this loop shows here."""
     return {**companion_parameters(), "VISO_DELAY_MS": VISO_DELAY_MS}
 
 

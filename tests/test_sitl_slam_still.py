@@ -4,7 +4,7 @@ The `vista-edge` entry point runs as a user runs it: a rendered still camera (fr
 noise every frame, `scene_flights.still_sequence`) replayed at 30 Hz with `--realtime`, the
 scenes oracle as the network (`--frontend-factory live_factories:still_oracle`), `--scale 1`,
 `--gps-origin`, and `--mavlink udpin:` on the companion port of an ArduCopter 4.7 SITL
-configured from the README's parameter block. Only ArduCopter's own telemetry is judged:
+configured from docs/flight-controller.md's parameter block. Only ArduCopter's own telemetry is judged:
 "origin set", "is using external nav data" a few seconds after the first tracked pose, the
 EKF's horizontal position flags, `LOCAL_POSITION_NED` at the pad, arming in GUIDED and LOITER.
 """

@@ -28,7 +28,7 @@ from runtime.triton.client import TritonFrontend
 from runtime.triton.resilient import ResilientFrontend
 
 pytest.importorskip("tritonclient.grpc")
-if importlib.util.find_spec("pytriton") is None:  # its tritonserver; .ci/run installs it (README, Set up)
+if importlib.util.find_spec("pytriton") is None:  # its tritonserver; .ci/run installs it (README, Develop)
     pytest.skip("needs nvidia-pytriton: pip install --no-deps 'nvidia-pytriton>=0.7'", allow_module_level=True)
 KEYFRAMES = 8
 

@@ -24,7 +24,7 @@ from runtime.triton.address import parse_address
 from runtime.triton.client import TritonFrontend
 
 pytest.importorskip("tritonclient.grpc")
-if importlib.util.find_spec("pytriton") is None:  # its tritonserver; .ci/run installs it (README, Set up)
+if importlib.util.find_spec("pytriton") is None:  # its tritonserver; .ci/run installs it (README, Develop)
     pytest.skip("needs nvidia-pytriton: pip install --no-deps 'nvidia-pytriton>=0.7'", allow_module_level=True)
 
 

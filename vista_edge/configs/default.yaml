@@ -1,7 +1,7 @@
 # ViSTA-SLAM preset: the official configs/default.yaml values (zhangganlin/vista-slam).
 # Official keys of the desktop run are accepted in any config file: output_dir is the output folder
 # when -o is not given; device, STA_pretrain_path and random_seed are refused in one line each (the
-# model comes from `--model DIR`, providers from `--providers`); rerun_* drive the Rerun view (README: See the map).
+# model comes from `--model DIR`, providers from `--providers`); rerun_* drive the Rerun view (docs/live-view.md).
 verbose: false
 max_view_num: 400
 neighbor_edge_num: 3

@@ -1,0 +1,95 @@
+"""The README and docs/ as a reader follows them: every relative link reaches a file and, with `#`, a heading.
+
+Anchors are GitHub's: a heading's text lower-cased, everything but letters, digits, `_`, `-` and
+spaces dropped, spaces turned into `-`, and `-1`, `-2`, … on repeats.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from urllib.parse import unquote
+
+import pytest
+from conftest import REPO
+
+README = REPO / "README.md"
+DOCS = sorted((REPO / "docs").glob("*.md"))
+MAX_README_LINES = 250
+LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)")
+FENCE = re.compile(r"^```.*?^```[^\n]*$", re.M | re.S)
+INLINE_CODE = re.compile(r"`[^`\n]*`")
+HEADING = re.compile(r"^(#{1,6})\s+(.+?)\s*#*\s*$", re.M)
+
+
+def prose(markdown: str) -> str:
+    """The text outside code blocks and inline code, where links live."""
+    return INLINE_CODE.sub("", FENCE.sub("", markdown))
+
+
+def slug(heading: str) -> str:
+    """GitHub's anchor for a heading's text (without the repeat suffix)."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def anchors(markdown: str) -> set[str]:
+    """Every anchor the headings of a document make, repeats numbered as GitHub does."""
+    seen: dict[str, int] = {}
+    found = set()
+    for _, text in HEADING.findall(FENCE.sub("", markdown)):
+        base = slug(text)
+        count = seen.get(base, 0)
+        seen[base] = count + 1
+        found.add(base if count == 0 else f"{base}-{count}")
+    return found
+
+
+def broken_links(document: Path) -> list[str]:
+    """The relative links of a document that reach no file, or no heading of the file they name."""
+    broken = []
+    for target in LINK.findall(prose(document.read_text())):
+        if re.match(r"^[a-z][a-z0-9+.-]*:", target):  # https:, mailto:: not ours to check here
+            continue
+        path, _, anchor = target.partition("#")
+        linked = (document.parent / unquote(path)).resolve() if path else document
+        if not linked.exists():
+            broken.append(f"{target}: no file {linked}")
+        elif anchor and (linked.suffix != ".md" or anchor not in anchors(linked.read_text())):
+            broken.append(f"{target}: no heading #{anchor} in {linked.name}")
+    return broken
+
+
+@pytest.mark.parametrize("document", [README, *DOCS], ids=lambda p: str(p.relative_to(REPO)))
+def test_every_relative_link_reaches_a_file_and_a_heading(document: Path) -> None:
+    assert broken_links(document) == []
+
+
+def test_a_missing_file_and_a_missing_heading_are_caught(tmp_path: Path) -> None:
+    headings = "# Where we differ from the official code, on purpose\n## Corrections and `reset_counter`\n"
+    (tmp_path / "other.md").write_text(headings)
+    page = tmp_path / "page.md"
+    page.write_text(
+        "# Title\n## Title\n[ok](other.md#where-we-differ-from-the-official-code-on-purpose) "
+        "[ok](other.md#corrections-and-reset_counter) [ok](#title-1) [ok](https://example.com/x.md)\n"
+        "[gone](missing.md) [no heading](other.md#nowhere) ![gone](images/none.png)\n"
+        "```\n[not a link](inside-a-code-block.md)\n```\n`[not a link](inline-code.md)`\n"
+    )
+    assert [line.split(":")[0] for line in broken_links(page)] == [
+        "missing.md",
+        "other.md#nowhere",
+        "images/none.png",
+    ]
+
+
+def test_the_readme_fits_a_first_read_and_links_every_docs_page() -> None:
+    text = README.read_text()
+    assert len(text.splitlines()) <= MAX_README_LINES
+    linked = {(README.parent / path.partition("#")[0]).resolve() for path in LINK.findall(prose(text))}
+    assert [page.name for page in DOCS if page.resolve() not in linked] == []
+
+
+def test_the_contributor_command_stays_out_of_the_first_screen() -> None:
+    """The long test command sits in Develop, after everything a new user reads first."""
+    text = README.read_text()
+    develop = text.index("\n## Develop\n")
+    assert "ruff check" in text[develop:] and "ruff check" not in text[:develop]
