@@ -20,6 +20,9 @@ LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)")
 FENCE = re.compile(r"^```.*?^```[^\n]*$", re.M | re.S)
 INLINE_CODE = re.compile(r"`[^`\n]*`")
 HEADING = re.compile(r"^(#{1,6})\s+(.+?)\s*#*\s*$", re.M)
+# A path into this repository as the docs write it: `runtime/onnx/providers.py`, `tests/test_faults_*.py`.
+TOP_FOLDERS = "runtime|vista_edge|export|benchmarks|tests|deploy|models|samples"
+REPO_PATH = re.compile(rf"(?<![\w/.~-])(?:{TOP_FOLDERS})/[\w./*-]*[\w*/]")
 
 
 def prose(markdown: str) -> str:
@@ -62,6 +65,22 @@ def broken_links(document: Path) -> list[str]:
 @pytest.mark.parametrize("document", [README, *DOCS], ids=lambda p: str(p.relative_to(REPO)))
 def test_every_relative_link_reaches_a_file_and_a_heading(document: Path) -> None:
     assert broken_links(document) == []
+
+
+def missing_paths(markdown: str) -> list[str]:
+    """The repository paths a document names (globs allowed) that match nothing in the checkout."""
+    return sorted({path for path in REPO_PATH.findall(markdown) if not any(REPO.glob(path.rstrip("/")))})
+
+
+@pytest.mark.parametrize("document", [README, *DOCS], ids=lambda p: str(p.relative_to(REPO)))
+def test_every_repository_path_a_document_names_exists(document: Path) -> None:
+    """Code moves (runtime/ into stage packages) must take the docs along."""
+    assert missing_paths(document.read_text()) == []
+
+
+def test_a_moved_module_is_caught() -> None:
+    text = "see `runtime/onnx/providers.py`, `tests/test_faults_*.py` and `runtime/providers.py` (gone)"
+    assert missing_paths(text) == ["runtime/providers.py"]
 
 
 def test_a_missing_file_and_a_missing_heading_are_caught(tmp_path: Path) -> None:
