@@ -6,7 +6,7 @@ keyframe process, local-map tracking, pose stream, a UDP JSON link). The keyfram
 frontend is the scenes oracle wrapped in `live_frontends.CostedFrontend`: every answer is
 released only after the export's per-call time, burning a core meanwhile. Rows: no cost (the
 baseline of the same run), the bundled tiny model's measured cost, full-size fp32 and int8
-(README frontend table, or measured with --full-model DIR), on `loop2` at 1x, and int8 on
+(docs/benchmarks.md frontend table, or measured with --full-model DIR), on `loop2` at 1x, and int8 on
 `loop2` at 0.5x and 1.5x and on a slow dolly flight.
 
 Headline (issue "Live runtime v2"), int8, 30 Hz: loop2 >= 90 % tracked at 1x, >= 98 % at 0.5x,
@@ -159,8 +159,8 @@ def row(flight: str, cost: NetworkCost, s: dict) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--full-model", type=Path, help="measure fp32 costs on this export instead of the README's")
-    parser.add_argument("--full-int8", type=Path, help="measure int8 costs on this export instead of the README's")
+    parser.add_argument("--full-model", type=Path, help="measure fp32 costs on this export instead of the docs table")
+    parser.add_argument("--full-int8", type=Path, help="measure int8 costs on this export instead of the docs table")
     parser.add_argument("--only", help="comma-separated cost names to run: free,tiny,fp32,int8")
     parser.add_argument("--flights", help="comma-separated flights for the int8 rows (default: all)")
     parser.add_argument("--duration", type=float, help="seconds per run (default: the whole flight)")

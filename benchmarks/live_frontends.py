@@ -31,7 +31,7 @@ class NetworkCost:
     point_head_s: float  # per view; an accepted pass runs it for both views
 
 
-# Full-size exports, best of 7 with 2 threads (README frontend table).
+# Full-size exports, best of 7 with 2 threads (docs/benchmarks.md, Frontend).
 FULL_FP32 = NetworkCost("full-size fp32", 0.558, 0.436, 0.162)
 FULL_INT8 = NetworkCost("full-size int8", 0.153, 0.165, 0.129)
 FREE = NetworkCost("no cost (oracle at once)", 0.0, 0.0, 0.0)

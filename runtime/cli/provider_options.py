@@ -20,5 +20,5 @@ def add_provider_arguments(parser: argparse.ArgumentParser) -> None:
         default=[],
         metavar="PROVIDER.OPTION=VALUE",
         help="repeatable, e.g. tensorrt.fp16=false, tensorrt.workspace_gb=4, cuda.conv_algo=heuristic, "
-        "openvino.precision=FP16, cpu.threads=2, cpu.spinning=false (all of them: README, Providers)",
+        "openvino.precision=FP16, cpu.threads=2, cpu.spinning=false (all of them: docs/providers.md)",
     )
