@@ -23,6 +23,8 @@ HEADING = re.compile(r"^(#{1,6})\s+(.+?)\s*#*\s*$", re.M)
 # A path into this repository as the docs write it: `runtime/onnx/providers.py`, `tests/test_faults_*.py`.
 TOP_FOLDERS = "runtime|vista_edge|export|benchmarks|tests|deploy|models|samples"
 REPO_PATH = re.compile(rf"(?<![\w/.~-])(?:{TOP_FOLDERS})/[\w./*-]*[\w*/]")
+# A Python name as the docs write it: `runtime.live.app`, `vista_edge.preprocess.crop_resize`.
+DOTTED = re.compile(r"(?<![\w./])(?:runtime|vista_edge|export)(?:\.\w+)+")
 
 
 def prose(markdown: str) -> str:
@@ -70,6 +72,35 @@ def test_every_relative_link_reaches_a_file_and_a_heading(document: Path) -> Non
 def missing_paths(markdown: str) -> list[str]:
     """The repository paths a document names (globs allowed) that match nothing in the checkout."""
     return sorted({path for path in REPO_PATH.findall(markdown) if not any(REPO.glob(path.rstrip("/")))})
+
+
+def resolves(dotted: str) -> bool:
+    """A module of this checkout, or one name that its file defines or imports."""
+    parts = dotted.split(".")
+    for end in range(len(parts), 0, -1):
+        base = REPO.joinpath(*parts[:end])
+        source = base.with_suffix(".py") if base.with_suffix(".py").is_file() else base / "__init__.py"
+        if source.is_file():
+            rest = parts[end:]
+            return not rest or (len(rest) == 1 and re.search(rf"\b{rest[0]}\b", source.read_text()) is not None)
+    return False
+
+
+def missing_names(markdown: str) -> list[str]:
+    """The dotted Python names in a document's inline code that no module of the checkout holds."""
+    names = {name for span in INLINE_CODE.findall(markdown) for name in DOTTED.findall(span)}
+    return sorted(name for name in names if not resolves(name))
+
+
+@pytest.mark.parametrize("document", [README, *DOCS], ids=lambda p: str(p.relative_to(REPO)))
+def test_every_python_name_a_document_gives_exists(document: Path) -> None:
+    assert missing_names(document.read_text()) == []
+
+
+def test_a_moved_or_renamed_python_name_is_caught() -> None:
+    text = "`runtime.onnx.frontend.OnnxFrontend`, [export](export.md), `vista_edge.slam`, `runtime.frontend`,\n"
+    text += "`runtime.onnx.frontend.Gone`"
+    assert missing_names(text) == ["runtime.frontend", "runtime.onnx.frontend.Gone"]
 
 
 @pytest.mark.parametrize("document", [README, *DOCS], ids=lambda p: str(p.relative_to(REPO)))
