@@ -25,6 +25,7 @@ TOP_FOLDERS = "runtime|vista_edge|export|benchmarks|tests|deploy|models|samples"
 REPO_PATH = re.compile(rf"(?<![\w/.~-])(?:{TOP_FOLDERS})/[\w./*-]*[\w*/]")
 # A Python name as the docs write it: `runtime.live.app`, `vista_edge.preprocess.crop_resize`.
 DOTTED = re.compile(r"(?<![\w./])(?:runtime|vista_edge|export)(?:\.\w+)+")
+FROM_IMPORT = re.compile(r"^from ((?:runtime|vista_edge|export)[\w.]*) import ([\w, ]+)$", re.M)
 
 
 def prose(markdown: str) -> str:
@@ -87,8 +88,10 @@ def resolves(dotted: str) -> bool:
 
 
 def missing_names(markdown: str) -> list[str]:
-    """The dotted Python names in a document's inline code that no module of the checkout holds."""
+    """The dotted Python names in a document's inline code and `from … import` lines that the checkout lacks."""
     names = {name for span in INLINE_CODE.findall(markdown) for name in DOTTED.findall(span)}
+    for module, imported in FROM_IMPORT.findall(markdown):
+        names |= {f"{module}.{name.strip()}" for name in imported.split(",")}
     return sorted(name for name in names if not resolves(name))
 
 
@@ -99,8 +102,8 @@ def test_every_python_name_a_document_gives_exists(document: Path) -> None:
 
 def test_a_moved_or_renamed_python_name_is_caught() -> None:
     text = "`runtime.onnx.frontend.OnnxFrontend`, [export](export.md), `vista_edge.slam`, `runtime.frontend`,\n"
-    text += "`runtime.onnx.frontend.Gone`"
-    assert missing_names(text) == ["runtime.frontend", "runtime.onnx.frontend.Gone"]
+    text += "`runtime.onnx.frontend.Gone`\n```python\nfrom vista_edge.posegraph import LMParams, Gone2\n```\n"
+    assert missing_names(text) == ["runtime.frontend", "runtime.onnx.frontend.Gone", "vista_edge.posegraph.Gone2"]
 
 
 @pytest.mark.parametrize("document", [README, *DOCS], ids=lambda p: str(p.relative_to(REPO)))
