@@ -10,9 +10,8 @@ import argparse
 import math
 
 from runtime.live.config import LiveOptions
+from runtime.sources.recording import KINDS
 from vista_edge.errors import ConfigError
-
-RECORDED_INPUTS = ("images", "video", "tum", "euroc", "rosbag")
 
 
 def add_live_arguments(parser: argparse.ArgumentParser) -> None:
@@ -94,7 +93,7 @@ def _origin(text: str | None) -> tuple[float, float, float] | None:
 
 def live_options(args: argparse.Namespace) -> LiveOptions:
     """Check the live arguments together; ConfigError with the fix when they do not fit."""
-    recorded = [name for name in RECORDED_INPUTS if getattr(args, name, None)]
+    recorded = [name for name in KINDS if getattr(args, name, None)]
     if args.camera and recorded:
         raise ConfigError(f"--camera and --{recorded[0]} both given: use a live camera or a recording, not both")
     if not args.camera and not recorded:

@@ -182,11 +182,9 @@ class LiveRun:
         self.summary_file = LiveSummaryFile(config.output)
         self.source: Any = None
         self.sinks: list[Any] = []
-        self.mavlink: Any = None
         self.ros: Any = None
         self.pose_log: PoseLog | None = None
         self.finished = False
-        self.early_error: str | None = None
         self._watching = threading.Event()
 
     def open(self) -> LiveLoop:
@@ -194,7 +192,6 @@ class LiveRun:
         config, options = self.config, self.config.options
         self.source = open_live_source(config)
         self.sinks, mavlink = open_sinks(options)
-        self.mavlink = mavlink
         self.ros = open_live_ros(config)  # beside the sinks; its target was checked before anything started
         if self.ros is not None:
             self.sinks.append(self.ros)
@@ -240,7 +237,7 @@ class LiveRun:
             keyframe_process_error=None if died is None else str(died),
             ros2_bag=None if self.ros is None else self.ros.report(),
         )
-        self.early_error = self.summary_file.write(summary)  # kept if the disk is full after the pipeline
+        self.summary_file.write(summary)  # kept if the disk is full after the pipeline
         if died is not None:
             raise died
         request = FinishRequest(wall, self.signals.first is not None, summary.loop["stopped_by"])
@@ -265,9 +262,7 @@ class LiveRun:
         if not self.finished:
             self.worker.abort()  # an error already propagates: no full PGO, no pipeline files
         remove_stale_staging(self.config.output)  # what a killed keyframe process left beside the folder
-        close_all(self.sinks)
-        if self.ros is not None and self.ros not in self.sinks:
-            self.ros.close()
+        close_all(self.sinks)  # the ROS 2 bag is one of them
         if self.pose_log is not None:
             self.pose_log.close()
 
@@ -279,7 +274,7 @@ class LiveRun:
         summary.links = link_summaries(self.sinks)
         summary.accuracy = evaluate_stream(self.config.recording, self.config.output)
         error = self.summary_file.write(summary)
-        if error is not None and self.early_error is None:
+        if error is not None and self.summary_file.written:  # a failed write leaves the earlier version
             error += " (the one written before the pipeline files is kept)"
         return error
 

@@ -155,7 +155,8 @@ class LiveSummary:
 
 class LiveSummaryFile:
     """The one writer of `live_summary.json`. Each `write` replaces the file whole; a failed write
-    returns its error line (the run still has files to write) and the last good version stays."""
+    returns its error line (the run still has files to write) and the last good version stays;
+    `written` says whether there is one."""
 
     def __init__(self, folder: Path) -> None:
         self.folder = folder

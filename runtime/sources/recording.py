@@ -10,10 +10,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 RecordingKind = Literal["images", "video", "tum", "euroc", "rosbag"]
-KINDS: tuple[RecordingKind, ...] = ("images", "video", "tum", "euroc", "rosbag")
+KINDS: tuple[RecordingKind, ...] = get_args(RecordingKind)  # in the order the options are read
 
 
 @dataclass(frozen=True)
